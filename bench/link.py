@@ -4,12 +4,21 @@
 
 The headset simulator runs in a child process (its own interpreter, like a real headset) playing
 a scripted operator at 90 Hz with 640x480 JPEGs at 10 Hz on the image channel. This process runs
-the server and a responder that answers every sample with a feedback, as the session engine does.
-Round trip = sample sent → its feedback received, on the simulator's clock; console_ms = the
-server's share (sample received → feedback written, last 256). Lost = samples that
-never got a feedback. Server CPU is this process's CPU time (server + responder threads) over
-the run; memory growth is the resident set size at the end minus after a warm-up.
-Prints a table and one JSON line. Figures on a shared, loaded machine are noisy.
+the server and a responder that answers every sample it reads with a feedback, as the session
+engine does; a sample superseded before the responder read it (latest wins) is answered by the
+server itself with a reply marked ``superseded`` (docs/protocol.md).
+
+Every sample gets exactly one reply: samples_sent = feedback_received (processed by the
+responder) + superseded_replies + lost_samples. lost_samples = samples that never got any reply
+(processed or superseded) before the simulator stopped; superseded = the server's count of
+superseded samples (equal to superseded_replies unless a reply was dropped). rtt_ms_* = round
+trip sample sent → its processed feedback received, on the simulator's clock, over processed
+replies only; superseded_rtt_ms_* = sample sent → its superseded reply (not a round trip through
+the engine; None when there was none). console_ms = the server's share of a processed round trip
+(sample received → feedback written, last 256). Server CPU is this process's CPU time (server +
+responder threads) over the run; memory growth is the resident set size at the end minus after
+a warm-up. Prints a table and one JSON line; exits 1 when a sample was lost or a message was
+rejected. Figures on a shared, loaded machine are noisy (load_avg_1m is in the JSON).
 """
 
 from __future__ import annotations
@@ -23,6 +32,7 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
 import psutil
 
 from hal.quest.config import QuestConfig
@@ -37,14 +47,21 @@ def _child(args: argparse.Namespace) -> int:
     sim = HeadsetSimulator(args.url, args.token, ScriptedOperator(), rate_hz=args.rate,
                            image_rate_hz=args.image_rate, seconds=args.seconds)  # fmt: skip
     stats = sim.run()
+    sup = stats.superseded_rtt_ms
     print(json.dumps({
-        "sent": stats.sent, "feedback": stats.feedback, "lost": stats.lost,
-        "images_sent": stats.images_sent, "errors": dict(stats.errors),
+        "sent": stats.sent, "feedback": stats.feedback, "superseded": stats.superseded,
+        "lost": stats.lost, "images_sent": stats.images_sent, "errors": dict(stats.errors),
         "rtt_ms_p50": stats.percentile(50), "rtt_ms_p90": stats.percentile(90),
         "rtt_ms_p99": stats.percentile(99), "rtt_ms_max": max(stats.rtt_ms, default=None),
+        "superseded_rtt_ms_p50": _percentile(sup, 50),
+        "superseded_rtt_ms_max": max(sup, default=None),
         "connects": stats.connects, "done": stats.done,
     }))  # fmt: skip
     return 0
+
+
+def _percentile(values: list[float], q: float) -> float | None:
+    return float(np.percentile(values, q)) if values else None
 
 
 def _rss_mb(proc: psutil.Process) -> float:
@@ -82,9 +99,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "rtt_ms_p50": sim["rtt_ms_p50"], "rtt_ms_p90": sim["rtt_ms_p90"],
         "rtt_ms_p99": sim["rtt_ms_p99"], "rtt_ms_max": sim["rtt_ms_max"],
         "console_ms_p50": health.console_ms_p50, "console_ms_p99": health.console_ms_p99,
+        "superseded_rtt_ms_p50": sim["superseded_rtt_ms_p50"],
+        "superseded_rtt_ms_max": sim["superseded_rtt_ms_max"],
         "samples_sent": sim["sent"], "feedback_received": sim["feedback"],
-        "lost_samples": sim["lost"], "rejected_messages": health.rejected,
-        "superseded": health.superseded, "seq_gaps": health.seq_gaps,
+        "superseded_replies": sim["superseded"], "lost_samples": sim["lost"],
+        "rejected_messages": health.rejected, "superseded": health.superseded,
+        "seq_gaps": health.seq_gaps,
         "images_sent": sim["images_sent"], "images_received": health.images,
         "feedback_dropped": health.feedback_dropped, "sim_errors": sim["errors"],
         "server_cpu_percent": 100.0 * cpu_s / max(t_end - t_start, 1e-9),
@@ -97,7 +117,8 @@ def _table(r: dict[str, Any]) -> str:
     def f(v: Any) -> str:
         return f"{v:.2f}" if isinstance(v, float) else str(v)
 
-    return "\n".join(f"{k:<20} {f(v)}" for k, v in r.items())
+    width = max(map(len, r))
+    return "\n".join(f"{k:<{width}} {f(v)}" for k, v in r.items())
 
 
 def parse(argv: Sequence[str] | None) -> argparse.Namespace:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 
@@ -10,7 +12,7 @@ from hal.errors import ConfigError, DeviceNotConnectedError, DeviceTimeoutError
 from hal.quest.config import QuestConfig
 from hal.quest.link import QuestHeadsetLink
 from hal.quest.responder import Responder
-from hal.quest.simulator import HeadsetSimulator, SimulatorRefusedError
+from hal.quest.simulator import HeadsetSimulator, SimulatorRefusedError, next_frame_ns
 from hal.quest.sources import ScriptedOperator
 
 
@@ -73,6 +75,42 @@ def test_link_sample_image_feedback_health() -> None:
     np.testing.assert_allclose(operator.feedback[0]["q"], np.zeros(6))
 
 
+def test_simulator_counts_superseded_replies_apart_from_round_trips() -> None:
+    """A session slower than the headset: samples it never read still get a reply each
+    (superseded); the simulator neither times those nor hands them to its source."""
+    operator = ScriptedOperator()
+    with QuestHeadsetLink(QuestConfig(port=0)) as link:
+        sim = HeadsetSimulator(link.url, link.token, operator, rate_hz=200, images=False,
+                               seconds=1.0)  # fmt: skip
+        sim.start()
+        for _ in range(1000):  # bounded: about 20 s at most
+            if sim.wait(0.0):
+                break
+            if link.read_next(0.01) is not None:
+                time.sleep(0.012)  # the engine's work: slower than the 5 ms sample period
+                link.send_feedback({"q": np.zeros(6), "state": "tracking"})
+        health = link.health()
+    stats = sim.stats
+    assert sim.error is None and stats.done == "time elapsed"
+    assert stats.feedback > 0 and stats.superseded > 0 and stats.lost == 0
+    assert stats.feedback + stats.superseded == stats.sent == health.samples
+    assert health.superseded == stats.superseded and health.feedback_dropped == 0
+    assert len(stats.rtt_ms) == stats.feedback and len(stats.superseded_rtt_ms) == stats.superseded
+    assert len(operator.feedback) == stats.feedback  # only processed feedback reaches the source
+    assert not any(fb["superseded"] for fb in operator.feedback)
+
+
+def test_frame_pacing_skips_missed_frames_and_never_bursts() -> None:
+    period = 10
+    assert next_frame_ns(0, period, 1) == 10  # on time: the next frame
+    assert next_frame_ns(0, period, 5) == 10  # late, still half a period ahead
+    assert next_frame_ns(0, period, 6) == 20  # less than half a period left: skipped
+    assert next_frame_ns(0, period, 37) == 50  # a stall of 3.7 periods: frames skipped
+    for now in range(200):  # any lateness: on the grid, never sooner than half a period
+        nxt = next_frame_ns(0, period, now)
+        assert nxt % period == 0 and period // 2 <= nxt - now < period + period // 2
+
+
 def test_simulator_with_wrong_token_stops_with_error() -> None:
     with QuestHeadsetLink(QuestConfig(port=0)) as link:
         sim = HeadsetSimulator(link.url, "not-the-token", ScriptedOperator(), images=False)
@@ -100,8 +138,10 @@ def test_mock_pickplace_episode_through_the_server() -> None:
     assert sim.stats.done == "source finished" and world.operator.done
     assert world.success()
     assert health.rejected == 0 and health.samples == sim.stats.sent
-    # Rendering the egocentric view (~0.25 s here) starves the loop at times; latest wins then.
-    assert sim.stats.feedback + sim.stats.lost == sim.stats.sent and sim.stats.feedback > 0
+    # Rendering the egocentric view (~0.25 s here) starves the loop at times; latest wins then,
+    # and the server answers each superseded sample itself: every sample gets one reply.
+    assert sim.stats.feedback + sim.stats.superseded == sim.stats.sent and sim.stats.lost == 0
+    assert sim.stats.feedback > 0 and health.superseded == sim.stats.superseded
     assert responder.answered >= sim.stats.feedback and not responder.recording
     assert world.operator.recording_started
 

@@ -6,7 +6,9 @@ import contextlib
 import json
 import logging
 import math
+import threading
 import time
+import tracemalloc
 import urllib.error
 import urllib.request
 from collections.abc import Iterator
@@ -161,8 +163,12 @@ def fuzz_server() -> Iterator[HeadsetServer]:
     srv.stop()
 
 
-@settings(max_examples=100, deadline=None, database=None,
-          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@settings(
+    max_examples=100,
+    deadline=None,
+    database=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
 @given(batch=st.lists(frames, min_size=1, max_size=15))  # fmt: skip
 def test_live_fuzz_never_breaks_the_server(fuzz_server: HeadsetServer, batch: list[Any]) -> None:
     """Generated frames through a paired connection: each is accepted or answered with an error
@@ -184,13 +190,149 @@ def test_live_fuzz_never_breaks_the_server(fuzz_server: HeadsetServer, batch: li
 
 
 def test_latest_wins_counts_superseded(server: HeadsetServer) -> None:
-    with paired(server) as ws:
+    with paired(server, max_queue=None) as ws:
         for seq in range(1, 21):
             ws.send(p.pack(valid_sample(seq=seq)))
         assert wait_until(lambda: server.health().samples == 20)
         assert server.read_next(1.0).seq == 20  # type: ignore[union-attr]
         assert server.read_next(0.01) is None
         assert server.health().superseded == 19
+        assert [recv(ws)["echo_seq"] for _ in range(19)] == list(range(1, 20))
+
+
+Q_FB = [0.1, -1.2, 1.3, -1.4, -1.5, 0.6]
+#: The fields a superseded reply copies from the newest feedback (all but seq, t and echo).
+CONTENT = ("q", "state", "reason", "solution", "n_solutions", "recording", "base", "held",
+           "gripper", "text")  # fmt: skip
+
+
+def content(reply: dict[str, Any]) -> dict[str, Any]:
+    return {k: reply.get(k) for k in CONTENT}
+
+
+def test_superseded_samples_answered_at_once_with_the_newest_feedback(
+    server: HeadsetServer,
+) -> None:
+    """Latest wins, yet every sample gets exactly one reply: the ones nobody read are answered
+    by the server, flagged, with the newest feedback (before any: "not answered yet")."""
+    with paired(server, max_queue=None) as ws:
+        for seq in (1, 2, 3):
+            ws.send(p.pack(valid_sample(seq=seq)))
+        early = [recv(ws), recv(ws)]  # 1 and 2 were replaced before anyone read them
+        assert [(r["type"], r["echo_seq"], r["echo_t"], r["superseded"]) for r in early] == [
+            ("feedback", 1, 1_000_000, True), ("feedback", 2, 2_000_000, True)]  # fmt: skip
+        for r in early:
+            assert (r["state"], r["reason"], r["q"], r["solution"], r["n_solutions"],
+                    r["recording"]) == ("infeasible", None, None, 0, 0, "idle")  # fmt: skip
+            assert r["text"] == "waiting for the console" and "base" not in r
+        assert server.read_next(1.0).seq == 3  # type: ignore[union-attr]
+        assert server.send_feedback({"q": Q_FB, "state": "tracking", "solution_index": 1,
+                                     "n_solutions": 4, "recording": True, "gripper": 0.5,
+                                     "T_track_base": np.eye(4), "text": "ok"})  # fmt: skip
+        processed = recv(ws)
+        assert processed["echo_seq"] == 3 and "superseded" not in processed
+        assert (processed["state"], processed["solution"], processed["text"]) == (
+            "tracking",
+            2,
+            "ok",
+        )
+
+        for seq in range(4, 54):  # a burst while nobody reads
+            ws.send(p.pack(valid_sample(seq=seq)))
+        burst = [recv(ws) for _ in range(49)]
+        assert [r["echo_seq"] for r in burst] == list(range(4, 53))
+        assert [r["echo_t"] for r in burst] == [1_000_000 * s for s in range(4, 53)]
+        assert all(r["superseded"] is True for r in burst)
+        assert all(content(r) == content(processed) for r in burst)
+        assert len({r["seq"] for r in [*early, processed, *burst]}) == 52  # own server seq each
+
+        assert server.read_next(1.0).seq == 53  # type: ignore[union-attr]
+        assert server.send_feedback({"state": "infeasible", "reason": "unreachable"})
+        last = recv(ws)
+        assert (last["echo_seq"], last["state"], last.get("superseded")) == (53, "infeasible", None)
+        with pytest.raises(TimeoutError):
+            ws.recv(timeout=0.2)  # nothing more: one reply per sample
+    health = server.health()
+    assert (health.samples, health.superseded, health.feedback_sent) == (53, 51, 2)
+    assert health.feedback_dropped == 0 and health.rejected == 0
+
+
+class SlowEngine:
+    """A session engine slower than the headset: reads each new sample, takes ``work_s``, then
+    answers with a feedback naming the sample it processed (``text``, and its seq in ``q``)."""
+
+    def __init__(self, server: HeadsetServer, work_s: float) -> None:
+        self.server, self.work_s = server, work_s
+        self.answered = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def __enter__(self) -> SlowEngine:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self._stop.set()
+        self._thread.join(5.0)
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            sample = self.server.read_next(0.05)
+            if sample is None:
+                continue
+            time.sleep(self.work_s)
+            q = [float(sample.seq), 0, 0, 0, 0, 0]
+            self.server.send_feedback({"q": q, "state": "tracking", "text": f"seq {sample.seq}"})
+            self.answered += 1
+
+
+def test_bursts_faster_than_the_engine_one_reply_per_sample_and_nothing_grows(
+    server: HeadsetServer,
+) -> None:
+    """Bursts of samples much faster than the engine reads: each sample gets exactly one reply;
+    processed ones carry the engine's feedback for that very sample, superseded ones the
+    newest feedback sent before them; no queue or memory grows over many bursts."""
+    bursts, size = 40, 25
+    n_processed = n_superseded = 0
+    last_text = "waiting for the console"  # what a superseded reply repeats before any feedback
+    tracemalloc.start()
+    try:
+        with SlowEngine(server, work_s=0.002) as engine, paired(server, max_queue=None) as ws:
+            seq = 0
+            for burst in range(bursts):
+                first = seq + 1
+                for _ in range(size):
+                    seq += 1
+                    ws.send(p.pack(valid_sample(seq=seq)))
+                echoes = []
+                for _ in range(size):  # all of this burst's replies, checked in arrival order
+                    r = recv(ws)
+                    echoes.append(r["echo_seq"])
+                    assert r["type"] == "feedback" and r["echo_t"] == 1_000_000 * r["echo_seq"]
+                    if r.get("superseded"):
+                        assert r["superseded"] is True and r["text"] == last_text
+                        n_superseded += 1
+                    else:  # the engine's own answer to that sample
+                        assert "superseded" not in r and r["text"] == f"seq {r['echo_seq']}"
+                        assert np.frombuffer(r["q"], "<f4")[0] == r["echo_seq"]
+                        last_text = r["text"]
+                        n_processed += 1
+                assert sorted(echoes) == list(range(first, seq + 1))  # one reply each
+                if burst == 9:
+                    base_mem = tracemalloc.get_traced_memory()[0]
+            with pytest.raises(TimeoutError):
+                ws.recv(timeout=0.3)  # and no more
+            end_mem = tracemalloc.get_traced_memory()[0]
+            assert not server._sending  # every reply written, no send task left behind
+    finally:
+        tracemalloc.stop()
+    health = server.health()
+    assert n_processed == engine.answered == health.feedback_sent
+    assert n_superseded == health.superseded > bursts * size / 2  # most were never read
+    assert n_processed + n_superseded == bursts * size == health.samples
+    assert health.feedback_dropped == 0
+    # Keeping the samples or the replies would cost about 1 kB each (750 of them here).
+    assert end_mem - base_mem < 100_000, (base_mem, end_mem)
 
 
 def test_seq_gap_counted(server: HeadsetServer) -> None:

@@ -91,7 +91,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
     stats = sim.run()
     payload = {
         "done": stats.done, "sent": stats.sent, "images_sent": stats.images_sent,
-        "feedback": stats.feedback, "lost": stats.lost, "connects": stats.connects,
+        "feedback": stats.feedback, "superseded": stats.superseded, "lost": stats.lost,
+        "connects": stats.connects,
         "errors": dict(stats.errors), "rtt_ms_p50": stats.percentile(50),
         "rtt_ms_p99": stats.percentile(99),
     }  # fmt: skip

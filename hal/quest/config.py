@@ -51,8 +51,10 @@ class QuestConfig:
             raise ConfigError(f"QuestConfig.type must be 'quest', got {self.type!r}")
         if not isinstance(self.bind, str) or not self.bind:
             raise ConfigError("bind: must be a host address such as 127.0.0.1 or 0.0.0.0")
-        if isinstance(self.port, bool) or not isinstance(self.port, int) or not (
-            0 <= self.port <= 65535
+        if (
+            isinstance(self.port, bool)
+            or not isinstance(self.port, int)
+            or not (0 <= self.port <= 65535)
         ):
             raise ConfigError(f"port: {self.port!r} is not a TCP port in 0..65535")
         if self.token is not None and (not isinstance(self.token, str) or len(self.token) < 8):

@@ -11,6 +11,10 @@ Feedback dict keys (all optional; see docs/protocol.md "feedback"):
                  headset's ``track`` frame [m] (the mock headset's world *is* its track frame)
   gripper        gripper opening in [0, 1] (1 = open), or None
   text           short status line for the overlay (<= 256 characters)
+
+The server answers a sample that was superseded before the engine read it with the newest
+feedback again plus ``superseded: true`` (absent on processed feedback); before the engine sent
+any feedback, that content is ``NOT_ANSWERED``.
 """
 
 from __future__ import annotations
@@ -24,6 +28,10 @@ from hal.quest.protocol import f32, matrix_to_pose7, pack, pose7_to_matrix
 
 STATES = ("tracking", "infeasible", "awaiting_realign", "stale")
 RECORDING_STATES = ("idle", "recording", "paused")
+#: What a superseded sample's reply carries before the engine sent any feedback: not tracking,
+#: no robot pose (q nil: draw nothing new), no IK solution, not recording.
+NOT_ANSWERED: dict[str, Any] = {"state": "infeasible", "recording": "idle",
+                                "text": "waiting for the console"}  # fmt: skip
 
 
 def _name(value: Any) -> str | None:
@@ -94,6 +102,11 @@ def feedback_message(
     return msg
 
 
+def not_answered_message() -> dict[str, Any]:
+    """The ``feedback`` map (seq, t and echo fields 0) of ``NOT_ANSWERED``."""
+    return feedback_message(0, 0, 0, 0, NOT_ANSWERED)
+
+
 def encode_feedback(
     seq: int, t: int, echo_seq: int, echo_t: int, feedback: dict[str, Any]
 ) -> bytes:
@@ -104,7 +117,8 @@ def encode_feedback(
 def feedback_dict(msg: dict[str, Any]) -> dict[str, Any]:
     """Inverse of ``feedback_message`` for a received frame (what a headset/operator sees).
 
-    Adds ``echo_seq`` and ``echo_t_ns`` (the headset timestamp the feedback answers).
+    Adds ``echo_seq`` and ``echo_t_ns`` (the headset timestamp the feedback answers) and
+    ``superseded`` (True: the server's reply to a sample the engine never processed).
     """
     q = msg.get("q")
     k = int(msg.get("solution", 0))
@@ -126,4 +140,5 @@ def feedback_dict(msg: dict[str, Any]) -> dict[str, Any]:
         "text": msg.get("text"),
         "echo_seq": msg.get("echo_seq"),
         "echo_t_ns": msg.get("echo_t"),
+        "superseded": msg.get("superseded") is True,
     }

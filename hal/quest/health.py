@@ -23,8 +23,11 @@ class LinkHealth:
     (server thread, session engine, back). ping_rtt_ms:
     the server's own WebSocket ping round trip. age_ms: since the last sample (None: none yet).
     rejected: messages answered with an ``error`` (by code in rejected_by_code). superseded:
-    samples replaced by a newer one before anyone read them (latest wins). seq_gaps: samples the
-    headset numbered but never delivered. refused: connections closed in the handshake.
+    samples replaced by a newer one before anyone read them (latest wins); the server answers
+    each with a ``superseded`` feedback. seq_gaps: samples the headset numbered but never
+    delivered. feedback_sent: processed feedback written; feedback_dropped: feedback, processed or
+    superseded, not written (connection gone or not reading). refused: connections closed in the
+    handshake.
     """
 
     connected: bool

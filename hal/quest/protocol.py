@@ -59,7 +59,6 @@ ERROR_CODES = (
 )
 
 
-
 class ProtocolError(Exception):
     """A message broke protocol v1. ``code`` is one of ERROR_CODES; ``ref_seq`` its seq if known."""
 

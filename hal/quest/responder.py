@@ -1,4 +1,5 @@
-"""A console-side stand-in for the session engine: answers every sample with a feedback.
+"""A console-side stand-in for the session engine: answers every sample it reads with a feedback
+(samples superseded before it read them are answered by the server itself).
 
 Used by ``armimic headset serve --answer`` (check a headset without a session) and the link
 benchmark. The robot stays at ``q`` [rad]; Y starts and X ends a "recording" (only the flag

@@ -2,7 +2,9 @@
 
 Two kinds of connection on one port, told apart by their ``hello``: ``pose`` (samples in, feedback
 and errors out) and ``image`` (JPEG frames in), so images never delay poses. Latest wins: only the
-newest sample and image are kept. Every bad message gets an ``error`` reply, is counted, and is
+newest sample and image are kept; a sample replaced before the session engine read it is answered
+at once by the server itself (the newest feedback again, marked ``superseded``), so every sample
+gets one reply and nothing queues. Every bad message gets an ``error`` reply, is counted, and is
 never passed on. Public methods are thread-safe; the session engine calls them from its own thread.
 """
 
@@ -27,7 +29,7 @@ from websockets.http11 import Request, Response
 from hal.errors import DeviceConnectionError, DeviceNotConnectedError
 from hal.quest import protocol as p
 from hal.quest.config import QuestConfig
-from hal.quest.feedback import feedback_message
+from hal.quest.feedback import feedback_message, not_answered_message
 from hal.quest.health import LinkHealth
 from hal.quest.static import ModelProvider, StaticSite
 from hal.quest.store import LatestStore
@@ -91,6 +93,9 @@ class HeadsetServer:
         self._thread: threading.Thread | None = None
         self._stop: asyncio.Event | None = None
         self._sending: set[asyncio.Future[None]] = set()
+        #: The newest feedback map the engine sent (event-loop thread only): what a superseded
+        #: sample's reply repeats; before any, "not answered yet" (hal.quest.feedback).
+        self._last_feedback: dict[str, Any] = not_answered_message()
         self._port = self.config.port
         self.token = self.config.token or ""
         self.session = ""
@@ -110,6 +115,7 @@ class HeadsetServer:
         self.token = self.config.token or secrets.token_hex(16)
         self.session = secrets.token_hex(4)
         self._store = LatestStore(self.config.stale_ms, lambda: self.running)
+        self._last_feedback = not_answered_message()
         ready = threading.Event()
         failure: list[BaseException] = []
         self._thread = threading.Thread(
@@ -228,8 +234,11 @@ class HeadsetServer:
             raise _RefusedError(err, p.CLOSE_UNAUTHORIZED)
         if hello.protocol not in p.SUPPORTED_VERSIONS:
             supported = list(p.SUPPORTED_VERSIONS)
-            err = p.ProtocolError("unsupported_version",
-                                  f"protocol {hello.protocol}; supported: {supported}", hello.seq)
+            err = p.ProtocolError(
+                "unsupported_version",
+                f"protocol {hello.protocol}; supported: {supported}",
+                hello.seq,
+            )
             raise _RefusedError(err, p.CLOSE_UNSUPPORTED_VERSION)
         if not hmac.compare_digest(hello.token.encode(), self.token.encode()):
             what = "missing" if not hello.token else "wrong"
@@ -289,7 +298,8 @@ class HeadsetServer:
         expected = {"pose": p.SampleMessage, "image": p.ImageMessage}[conn.channel]
         if not isinstance(msg, expected):
             raise p.ProtocolError(
-                "wrong_channel", f"{type(msg).__name__} not allowed on a {conn.channel} connection",
+                "wrong_channel",
+                f"{type(msg).__name__} not allowed on a {conn.channel} connection",
                 msg.seq,
             )
         if conn.last_seq is not None and msg.seq <= conn.last_seq:
@@ -304,7 +314,15 @@ class HeadsetServer:
             seq=msg.seq, headset_t_ns=msg.t, t_ns=t_ns, T_head=msg.T_head, T_wrist=msg.T_wrist,
             hand_joints=msg.hand_joints, hand_confidence=msg.confidence, controller=msg.controller,
         )  # fmt: skip
-        self._store.put_sample(conn, sample, msg.rtt_us, gap)
+        superseded = self._store.put_sample(conn, sample, msg.rtt_us, gap)
+        if superseded is not None:
+            self._answer_superseded(*superseded)
+
+    def _answer_superseded(self, sample: HeadsetSample, conn: _Conn) -> None:
+        """Reply to a sample the engine never read: the newest feedback again, not processed."""
+        msg = {**self._last_feedback, "echo_seq": sample.seq, "echo_t": sample.headset_t_ns,
+               "superseded": True}  # fmt: skip
+        self._write_feedback(conn, msg)
 
     def _store_image(self, msg: p.ImageMessage, t_ns: int) -> None:
         self._store.put_image(EgocentricImage(seq=msg.seq, headset_t_ns=msg.t, t_ns=t_ns,
@@ -334,6 +352,8 @@ class HeadsetServer:
     def send_feedback(self, feedback: dict[str, Any]) -> bool:
         """Answer the last sample read (on its connection, echoing its seq and headset time).
 
+        It also becomes what the server repeats to samples superseded from now on.
+
         Raises ValueError for a bad feedback dict. Returns False (and counts it) when there is
         nothing to answer, its connection is gone, or the headset is not keeping up.
         """
@@ -353,16 +373,25 @@ class HeadsetServer:
         return True
 
     def _send_feedback(self, conn: _Conn, msg: dict[str, Any], received_ns: int) -> None:
+        self._last_feedback = msg  # in loop order: a later superseded reply repeats this one
+        written = self._write_feedback(conn, msg)
+        if written is not None:
+            self._store.feedback_written(written - received_ns)
+
+    def _write_feedback(self, conn: _Conn, msg: dict[str, Any]) -> int | None:
+        """Stamp ``msg`` with the connection's seq and the time and send it; returns that time
+        [ns], or None (counted as dropped) when the connection is gone or not keeping up."""
         transport = conn.ws.transport
-        if transport is None or transport.get_write_buffer_size() > FEEDBACK_BUFFER_LIMIT:
+        if (transport is None or transport.is_closing()
+                or transport.get_write_buffer_size() > FEEDBACK_BUFFER_LIMIT):  # fmt: skip
             self._store.count("feedback_dropped")
-            return
+            return None
         now = time.monotonic_ns()
-        msg["seq"], msg["t"] = conn.next_seq(), now
-        task = asyncio.ensure_future(self._send(conn.ws, p.pack(msg)))
+        frame = p.pack({**msg, "seq": conn.next_seq(), "t": now})
+        task = asyncio.ensure_future(self._send(conn.ws, frame))
         self._sending.add(task)  # a reference until it is done, or asyncio may drop it
         task.add_done_callback(self._sending.discard)
-        self._store.feedback_written(now - received_ns)
+        return now
 
     @property
     def stale(self) -> bool:

@@ -1,10 +1,13 @@
 """HeadsetSimulator: a Python headset speaking protocol v1 from its own thread and event loop.
 
 It plays a SampleSource at ``rate_hz`` on a ``pose`` connection and its JPEGs at
-``image_rate_hz`` on a separate ``image`` connection, hands every feedback back to the source,
+``image_rate_hz`` on a separate ``image`` connection, hands each processed feedback to the source,
 and measures the round trip from each feedback's echo of the headset timestamp (``t`` is the
 simulator's ``time.monotonic_ns``). It reports its last round trip in each sample (``rtt_us``),
-as a real headset should, and reconnects after a broken link.
+as a real headset should, and reconnects after a broken link. Samples go out on a fixed frame
+grid like a headset's vsync: a frame missed in a stall is skipped, never sent in a burst.
+Replies marked ``superseded`` (the console never processed that sample) are counted and timed
+apart; they are not round trips and are not handed to the source (they repeat old content).
 """
 
 from __future__ import annotations
@@ -31,6 +34,18 @@ from hal.types import EgocentricImage
 RECONNECT_DELAY_S = 0.2
 DRAIN_S = 0.5
 MAX_PENDING = 256
+MAX_RTT_KEPT = 1_000_000
+
+
+def next_frame_ns(deadline_ns: int, period_ns: int, now_ns: int) -> int:
+    """The frame after ``deadline_ns`` on its grid (``deadline_ns + k * period_ns``) that is at
+    least half a period after ``now_ns``: frames missed in a stall are skipped, so two samples
+    never go out closer than half a period (a headset renders on vsync; it never bursts)."""
+    nxt = deadline_ns + period_ns
+    short = now_ns + period_ns // 2 - nxt
+    if short > 0:
+        nxt += -(-short // period_ns) * period_ns
+    return nxt
 
 
 class SimulatorRefusedError(RuntimeError):
@@ -39,18 +54,22 @@ class SimulatorRefusedError(RuntimeError):
 
 @dataclass
 class SimulatorStats:
-    """What the simulator saw. rtt_ms: each round trip [ms] (sample sent → its feedback back).
-
-    lost: samples sent that never got a feedback. errors: error replies by code.
+    """What the simulator saw. feedback: samples answered with a processed feedback; rtt_ms:
+    their round trips [ms] (sample sent → its feedback back). superseded: samples answered
+    ``superseded`` (replaced before the console read them); superseded_rtt_ms: those replies'
+    delays [ms]. lost: samples sent that never got any reply (sent = feedback + superseded +
+    lost once drained). errors: error replies by code.
     """
 
     sent: int = 0
     images_sent: int = 0
     feedback: int = 0
+    superseded: int = 0
     lost: int = 0
     connects: int = 0
     errors: Counter[str] = field(default_factory=Counter)
     rtt_ms: list[float] = field(default_factory=list)
+    superseded_rtt_ms: list[float] = field(default_factory=list)
     done: str = ""
 
     def percentile(self, q: float) -> float | None:
@@ -206,9 +225,9 @@ class HeadsetSimulator:
         assert self._stop is not None
         self._ws = ws
         receiver = asyncio.create_task(self._receive(ws))
-        period = 1.0 / self.rate_hz
+        period_ns = round(1e9 / self.rate_hz)
         t_end = self._t_end
-        next_t = time.monotonic()
+        deadline = time.monotonic_ns()
         try:
             while not self._stop.is_set():
                 if receiver.done():
@@ -229,9 +248,9 @@ class HeadsetSimulator:
                     del self._pending[next(iter(self._pending))]
                     self.stats.lost += 1
                 self.stats.sent += 1
-                # A headset renders on vsync: after a stall it skips frames, it never bursts.
-                next_t = max(next_t + period, time.monotonic())
-                await asyncio.sleep(max(0.0, next_t - time.monotonic()))
+                now = time.monotonic_ns()
+                deadline = next_frame_ns(deadline, period_ns, now)
+                await asyncio.sleep((deadline - now) / 1e9)
             self.stats.done = self.stats.done or "stopped"
             return True
         finally:
@@ -255,37 +274,50 @@ class HeadsetSimulator:
 
     def _on_feedback(self, msg: dict[str, Any], now: int) -> None:
         echo = int(msg.get("echo_t", -1))
+        first = self._pending.pop(echo, None) is not None  # else a repeat (e.g. "stale")
+        if msg.get("superseded") is True:  # the console never processed that sample
+            if first:
+                self.stats.superseded += 1
+                if len(self.stats.superseded_rtt_ms) < MAX_RTT_KEPT:
+                    self.stats.superseded_rtt_ms.append((now - echo) / 1e6)
+            return
         fb = feedback_dict(msg)
-        if self._pending.pop(echo, None) is not None:  # else a repeat answer (e.g. "stale")
+        if first:
             fb["rtt_ns"] = self._round_trip(echo, now)
         self.source.on_feedback(fb)
 
     def _round_trip(self, echo: int, now: int) -> int:
-        """Account a first answer to the sample sent at ``echo``; returns the round trip [ns]."""
-        skipped = [t for t in self._pending if t < echo]  # superseded: will never be answered
-        for t in skipped:
-            del self._pending[t]
-        self.stats.lost += len(skipped)
+        """Account the processed answer to the sample sent at ``echo``; returns the round trip
+        [ns]."""
         rtt = now - echo
         self._last_rtt_us = rtt // 1000
         self.stats.feedback += 1
-        if len(self.stats.rtt_ms) < 1_000_000:
+        if len(self.stats.rtt_ms) < MAX_RTT_KEPT:
             self.stats.rtt_ms.append(rtt / 1e6)
         return rtt
 
     async def _image_session(self, ws: ClientConnection) -> bool:
         assert self._stop is not None and self._loop is not None
-        period = 1.0 / self.image_rate_hz
-        next_t = time.monotonic()
+        period_ns = round(1e9 / self.image_rate_hz)
+        deadline = time.monotonic_ns()
         while not self._stop.is_set():
-            image = await self._loop.run_in_executor(None, self.source.next_image)
-            if image is not None:
-                jpeg = image.jpeg if isinstance(image, EgocentricImage) else image
-                T_head = image.T_head if isinstance(image, EgocentricImage) else None
-                self._seq["image"] += 1
-                await ws.send(p.encode_image(self._seq["image"], time.monotonic_ns(), jpeg, T_head))
+            seq = self._seq["image"] + 1
+            frame = await self._loop.run_in_executor(None, self._render_image, seq)
+            if frame is not None:
+                self._seq["image"] = seq
+                await ws.send(frame)
                 self.stats.images_sent += 1
-            next_t = max(next_t + period, time.monotonic())
+            now = time.monotonic_ns()
+            deadline = next_frame_ns(deadline, period_ns, now)
             with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(self._stop.wait(), max(0.0, next_t - time.monotonic()))
+                await asyncio.wait_for(self._stop.wait(), (deadline - now) / 1e9)
         return True
+
+    def _render_image(self, seq: int) -> bytes | None:
+        """The next image frame, rendered and encoded in a worker thread (off the pose path)."""
+        image = self.source.next_image()
+        if image is None:
+            return None
+        jpeg = image.jpeg if isinstance(image, EgocentricImage) else image
+        T_head = image.T_head if isinstance(image, EgocentricImage) else None
+        return p.encode_image(seq, time.monotonic_ns(), jpeg, T_head)

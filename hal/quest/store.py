@@ -3,6 +3,8 @@
 Holds only the newest sample (and whether anyone read it yet), the sample the next feedback
 answers, the newest image, the open connections and the link's health counters, all under one
 condition variable. ``C`` is the server's connection type; the store only keeps and compares it.
+A sample replaced before anyone read it is handed back to the server (``put_sample``), which
+answers it itself; nothing is queued.
 """
 
 from __future__ import annotations
@@ -39,13 +41,20 @@ class LatestStore(Generic[C]):
 
     # --- event-loop side ---------------------------------------------------------------------
 
-    def put_sample(self, conn: C, sample: HeadsetSample, rtt_us: int | None, gap: int) -> None:
+    def put_sample(
+        self, conn: C, sample: HeadsetSample, rtt_us: int | None, gap: int
+    ) -> tuple[HeadsetSample, C] | None:
+        """Make ``sample`` the newest. Returns the sample it superseded (replaced before anyone
+        read it, counted) with its connection, else None."""
         with self._cv:
-            if self._unread:
+            superseded = None
+            if self._unread and self._sample is not None and self._sample_conn is not None:
                 self._health.counts["superseded"] += 1
+                superseded = (self._sample, self._sample_conn)
             self._sample, self._sample_conn, self._unread = sample, conn, True
             self._health.on_sample(sample.t_ns, rtt_us, gap)
             self._cv.notify_all()
+            return superseded
 
     def put_image(self, image: EgocentricImage) -> None:
         with self._cv:

@@ -1,7 +1,9 @@
 // The pose channel of the headset link: hello/welcome handshake with the pairing token, one
 // sample per XR frame, feedback back. Latest wins: when the socket still holds unsent data, the
-// new sample is dropped instead of queued. Reconnects on its own unless the console refused the
-// token or the protocol version.
+// new sample is dropped instead of queued. A feedback marked `superseded` answers a sample the
+// console never processed: it repeats the newest feedback, so it is counted but neither timed
+// nor drawn again. Reconnects on its own unless the console refused the token or the protocol
+// version.
 
 import { decodeServer, encodeHello, encodeSample, WS_PATH } from './protocol.js';
 
@@ -42,6 +44,7 @@ export class HeadsetLinkClient {
       sent: 0,
       dropped: 0,
       feedback: 0,
+      superseded: 0,
       errors: 0,
       lastError: null,
       session: null,
@@ -122,6 +125,8 @@ export class HeadsetLinkClient {
       this.stats.connects += 1;
       this.retryMs = 250;
       this._status('ready', `session ${msg.session ?? '?'}`);
+    } else if (msg.type === 'feedback' && msg.superseded === true) {
+      this.stats.superseded += 1;
     } else if (msg.type === 'feedback') {
       this.stats.feedback += 1;
       if (Number.isFinite(msg.echo_t)) {
