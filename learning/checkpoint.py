@@ -19,6 +19,7 @@ from safetensors import safe_open
 from safetensors.torch import load_file, save_file
 
 from learning.act import ACT, ACTConfig, ConfigMismatchError
+from learning.features import GRIPPER_FEATURES, POSE_FRAMES
 from learning.normalization import DatasetStats
 
 MODEL_FILE = "model.safetensors"
@@ -56,7 +57,9 @@ def _metadata(path: Path) -> dict[str, str]:
 class DataInfo:
     """What the policy must know of its training data: normalisation, rate [Hz], stored image
     size (H, W) [px], whether joint actions existed, a typical start q [rad] (or None), the
-    external camera's pose in the robot base frame during the recordings (4x4, or None)."""
+    external camera's pose in the robot base frame during the recordings (4x4, or None), the
+    frame of the TCP poses in states and actions and what the gripper entry holds
+    (learning.features; checkpoints from before they were recorded: ``base``, ``opening``)."""
 
     stats: DatasetStats
     rate_hz: float
@@ -64,6 +67,8 @@ class DataInfo:
     joint_actions: bool
     start_q: tuple[float, ...] | None = None
     T_base_cam: tuple[tuple[float, ...], ...] | None = None
+    pose_frame: str = "base"
+    gripper_feature: str = "opening"
 
 
 def save_model(run: Path, model: ACT, data: DataInfo, step: int) -> None:
@@ -77,6 +82,8 @@ def save_model(run: Path, model: ACT, data: DataInfo, step: int) -> None:
         "T_base_cam": json.dumps(
             None if data.T_base_cam is None else [list(r) for r in data.T_base_cam]
         ),
+        "pose_frame": data.pose_frame,
+        "gripper_feature": data.gripper_feature,
         "step": str(step),
     }
     _atomic_save(dict(model.state_dict()), Path(run) / MODEL_FILE, meta)
@@ -125,9 +132,15 @@ def load_policy(run: Path, device: str | torch.device = "cpu") -> PolicyBundle:
             bool(json.loads(meta["joint_actions"])),
             None if start is None else tuple(float(v) for v in start),
             None if cam is None else tuple(tuple(float(v) for v in r) for r in cam),
+            meta.get("pose_frame", "base"),
+            meta.get("gripper_feature", "opening"),
         )
     except KeyError as exc:
         raise CheckpointError(f"{run}: checkpoint metadata lacks {exc}") from None
+    if data.pose_frame not in POSE_FRAMES:
+        raise CheckpointError(f"{run}: unknown pose frame {data.pose_frame!r} in the metadata")
+    if data.gripper_feature not in GRIPPER_FEATURES:
+        raise CheckpointError(f"{run}: unknown gripper feature {data.gripper_feature!r}")
     if stats.state.dim != config.state_dim or stats.action.dim != config.action_dim:
         raise ConfigMismatchError(f"{run}: normalisation dims do not match the model config")
     return PolicyBundle(model.to(device).eval(), config, data, int(meta["step"]))

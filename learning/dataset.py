@@ -2,7 +2,9 @@
 
 Layout of ``DATASET/``::
 
-    manifest.json        version, rate_hz, views, image size, step layout, episodes used
+    manifest.json        version, rate_hz, views, image size, step layout, pose frame of the
+                         TCP poses (``camera`` or ``base``, learning.features), what the
+                         gripper entry holds (``command`` or ``opening``), episodes used
     stats.json           shared normalisation (learning.normalization.DatasetStats)
     episodes/<id>.npz    steps (T, 16) float32, step_valid (16,) bool, t_s (T,) float64,
                          <view>_jpeg (concatenated JPEG bytes) + <view>_offsets (T+1,) int64;
@@ -124,9 +126,24 @@ def jpeg_roundtrip(img: NDArray[np.uint8], quality: int = 90) -> NDArray[np.uint
 
 
 def write_dataset(
-    root: Path, episodes: list[Episode], rate_hz: float, extra: dict[str, Any] | None = None
+    root: Path,
+    episodes: list[Episode],
+    rate_hz: float,
+    extra: dict[str, Any] | None = None,
+    pose_frame: str = "base",
+    gripper_feature: str = "command",
 ) -> DatasetStats:
-    """Write ``episodes`` and their shared normalisation into ``root``; returns the stats."""
+    """Write ``episodes`` and their shared normalisation into ``root``; returns the stats.
+    ``pose_frame``: the frame the episodes' TCP poses are in (recorded in the manifest; the
+    ``camera`` frame needs every episode's camera pose); ``gripper_feature``: what the gripper
+    entry holds (learning.features.GRIPPER_FEATURES)."""
+    features.check_pose_frame(pose_frame)
+    if gripper_feature not in features.GRIPPER_FEATURES:
+        raise DatasetError(f"unknown gripper feature {gripper_feature!r}")
+    if pose_frame == "camera":
+        blind = [e.episode_id for e in episodes if e.T_base_cam is None]
+        if blind:
+            raise DatasetError(f"poses in the camera frame but no camera pose for {blind[:5]}")
     if not episodes:
         raise DatasetError("no episodes to write")
     root = Path(root)
@@ -165,6 +182,8 @@ def write_dataset(
         "views": list(VIEWS),
         "image_hw": [int(h), int(w)],
         "step_names": list(features.NAMES),
+        "pose_frame": pose_frame,
+        "gripper": gripper_feature,
         "episodes": entries,
         **(extra or {}),
     }
@@ -203,6 +222,16 @@ def read_manifest(root: Path) -> dict[str, Any]:
     if manifest.get("step_names") != list(features.NAMES):
         raise DatasetError(
             f"{path}: step layout {manifest.get('step_names')} is not {features.NAMES}"
+        )
+    frame = manifest.get("pose_frame", "base")
+    if frame not in features.POSE_FRAMES:
+        raise DatasetError(
+            f"{path}: pose_frame {frame!r} is not one of {', '.join(features.POSE_FRAMES)}"
+        )
+    grip = manifest.get("gripper", "opening")
+    if grip not in features.GRIPPER_FEATURES:
+        raise DatasetError(
+            f"{path}: gripper {grip!r} is not one of {', '.join(features.GRIPPER_FEATURES)}"
         )
     if not manifest.get("episodes"):
         raise DatasetError(f"{path}: no episodes")
@@ -323,6 +352,18 @@ class ChunkDataset(torch.utils.data.Dataset[dict[str, torch.Tensor]]):
         p = np.stack([T[:3, 3] for T in poses])
         spread = np.linalg.norm(p[:, None] - p[None], axis=-1).sum(1)
         return np.asarray(poses[int(np.argmin(spread))], np.float64)
+
+    @property
+    def pose_frame(self) -> str:
+        """Frame of the TCP poses in the step vectors (datasets written before it was recorded
+        are in the base frame)."""
+        return features.check_pose_frame(str(self.manifest.get("pose_frame", "base")))
+
+    @property
+    def gripper_feature(self) -> str:
+        """What the gripper entry holds: ``command`` (binary) or, in datasets written before it
+        was recorded, ``opening``."""
+        return str(self.manifest.get("gripper", "opening"))
 
     @property
     def joint_actions(self) -> bool:

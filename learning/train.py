@@ -118,7 +118,11 @@ def train(opts: TrainOptions, progress: Progress | None = None) -> dict[str, Any
         data.joint_actions,
         data.start_q,
         None if cam is None else tuple(tuple(float(v) for v in r) for r in cam),
+        data.pose_frame,
+        data.gripper_feature,
     )
+    if data.pose_frame == "camera" and cam is None:
+        raise ConfigMismatchError(f"{opts.dataset}: poses in the camera frame but no camera pose")
     device = pick_device(opts.device)
     gen = torch.Generator().manual_seed(opts.seed + rank)
     torch.manual_seed(opts.seed)

@@ -162,3 +162,61 @@ def test_nan_in_observation_or_actions_stops_instead_of_acting(rig) -> None:
 
     loop, _gate = make(*rig, predict=nan_chunk)
     assert loop.tick().stop.reason is SafetyReason.NON_FINITE
+
+
+def test_camera_frame_state_and_pose_targets_use_the_live_calibration(rig) -> None:
+    from learning.deploy.policy import T_base_frame, state_vector
+    from learning.deploy.targets import pose_targets
+
+    world, robot, camera, headset = rig
+    src = HalSource(
+        robot, camera, headset, DeployCalibration(world.T_world_base, world.T_world_cam)
+    )
+    obs = src.read()
+    frame = T_base_frame(obs, "camera")
+    v = state_vector(obs.robot, frame)
+    want = np.linalg.inv(world.T_world_cam) @ world.T_world_base @ obs.robot.T_base_tcp
+    assert np.allclose(features.pose_from_vector(v), want, atol=1e-9)
+    assert np.allclose(v[features.Q], obs.robot.q)
+    # a chunk that stays where the TCP is: IK back through the calibration gives the same q
+    chunk = np.repeat(v[None], 4, 0)
+    q = pose_targets(chunk, obs, "camera")
+    assert np.allclose(q[:, :6], obs.robot.q, atol=1e-6) and np.allclose(q[:, 6], v[-1])
+    # read as base-frame poses the same numbers are somewhere else entirely
+    wrong = pose_targets(chunk, obs, "base")
+    assert not np.allclose(wrong[:, :6], obs.robot.q, atol=1e-3, equal_nan=True)
+
+
+def test_arm_holds_while_the_gripper_closes_then_goes_on(rig) -> None:
+    world, robot, *_ = rig
+
+    def close_midway(obs: Observation) -> np.ndarray:
+        c = hold_here(obs)
+        c[3:, features.GRIPPER] = 0.0  # close 0.4 s into the chunk, while the base joint turns
+        return c
+
+    loop, _ = make(*rig, predict=close_midway)
+    results, readings = [], []
+    for _ in range(60):
+        r = loop.tick()
+        assert r.stop is None
+        results.append(r)
+        readings.append(robot.read_state().gripper)
+        world.step(0.04)
+    sent = [(r.tick, r.q, r.gripper) for r in results if r.q is not None]
+    first_close = next(i for i, (_, _, g) in enumerate(sent) if g == 0.0)
+    k_close, q_close = sent[first_close][0], sent[first_close][1]
+    held = [i for i in range(first_close, len(sent)) if np.allclose(sent[i][1], q_close)]
+    # held at one q, at one tick index, for as long as the fingers took (the mock: 0.5 s) ...
+    assert len(held) >= 5 and {sent[i][0] for i in held} == {k_close}
+    # ... then that tick's action is taken (the motion goes on) and the clock runs again
+    resumed, nxt = sent[held[-1] + 1], sent[held[-1] + 2]
+    assert resumed[0] == k_close and not np.allclose(resumed[1], q_close)
+    assert nxt[0] == k_close + 1
+    assert min(readings) < 0.05  # it closed all the way (nothing in the fingers here)
+    no_wait, _ = make(*rig, predict=close_midway, gripper_wait_s=0.0)
+    ticks = []
+    for _ in range(20):
+        ticks.append(no_wait.tick().tick)
+        world.step(0.04)
+    assert ticks == list(range(ticks[0], ticks[0] + 20))  # never held

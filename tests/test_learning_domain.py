@@ -12,10 +12,19 @@ import logging
 from types import SimpleNamespace
 
 import numpy as np
+import pytest
 
 from core.robot import DEFAULT_TCP, Q_HOME
+from learning import features
 from learning.checkpoint import DataInfo
-from learning.dataset import VIEWS, ChunkDataset, alt_view, read_manifest, write_dataset
+from learning.dataset import (
+    VIEWS,
+    ChunkDataset,
+    DatasetError,
+    alt_view,
+    read_manifest,
+    write_dataset,
+)
 from learning.deploy.session import CAMERA_TOLERANCE, camera_offset, check_camera
 from learning.deploy.sources import DeployCalibration
 from learning.normalization import DatasetStats, Normalizer
@@ -99,3 +108,90 @@ def test_deployment_warns_when_the_camera_is_not_where_the_recordings_had_it(cap
     assert "unfamiliar viewpoint" in caplog.text
     no_pose = SimpleNamespace(data=DataInfo(stats, 10.0, (120, 160), True))
     assert camera_offset(no_pose, same) is None  # type: ignore[arg-type]
+
+
+def _episode_with_base(T_world_base: np.ndarray, T_world_tcp: np.ndarray, T_world_cam):
+    """What learning.processing.episode.step_vectors reads of an AlignedEpisode."""
+    n = len(T_world_tcp)
+    return SimpleNamespace(
+        id="e",
+        modality="robot",
+        n_steps=n,
+        q=np.zeros((n, 6)),
+        gripper=np.linspace(1.0, 0.0, n),
+        gripper_closed=np.arange(n) >= n // 2,
+        T_world_base=np.repeat(T_world_base[None], n, 0),
+        T_base_tcp=np.linalg.inv(T_world_base) @ T_world_tcp,
+        T_world_cam=T_world_cam,
+    )
+
+
+def test_camera_frame_poses_do_not_depend_on_where_the_base_stood() -> None:
+    """The robot is masked out of the images, so a policy cannot see its base: the same TCP
+    path in the same camera must give the same pose vectors whatever the base pose was."""
+    from learning.processing.episode import step_vectors
+
+    rng = np.random.default_rng(4)
+    T_world_tcp = np.repeat(np.eye(4)[None], 5, 0)
+    T_world_tcp[:, :3, 3] = rng.uniform(-0.3, 0.3, (5, 3))
+    cam = look_at((0.4, 0.78, 0.62), (-0.1, 0.0, 0.03))
+    a = np.eye(4)
+    b = np.eye(4)
+    yaw = np.deg2rad(10.0)
+    b[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
+    b[:3, 3] = (0.02, -0.02, 0.0)
+    ca, _ = step_vectors(_episode_with_base(a, T_world_tcp, cam), "camera")  # type: ignore[arg-type]
+    cb, _ = step_vectors(_episode_with_base(b, T_world_tcp, cam), "camera")  # type: ignore[arg-type]
+    ba, _ = step_vectors(_episode_with_base(a, T_world_tcp, cam), "base")  # type: ignore[arg-type]
+    bb, _ = step_vectors(_episode_with_base(b, T_world_tcp, cam), "base")  # type: ignore[arg-type]
+    pose = slice(features.POS.start, features.ROT.stop)
+    assert np.allclose(ca[:, pose], cb[:, pose])
+    assert np.abs(ba[:, features.POS] - bb[:, features.POS]).max() > 0.02
+    # and it is the TCP in the camera's optical frame
+    want = np.linalg.inv(cam) @ T_world_tcp[2]
+    assert np.allclose(features.pose_from_vector(ca[2]), want)
+    # the gripper entry is the binary command (the recorded opening falls smoothly 1 -> 0)
+    assert ca[:, features.GRIPPER].tolist() == [1.0, 1.0, 0.0, 0.0, 0.0]
+    with pytest.raises(DatasetError, match="no external camera calibration"):
+        step_vectors(_episode_with_base(a, T_world_tcp, None), "camera")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="unknown pose frame"):
+        step_vectors(_episode_with_base(a, T_world_tcp, cam), "world")  # type: ignore[arg-type]
+
+
+def test_manifest_and_checkpoint_keep_the_pose_frame(tmp_path) -> None:
+    ep = synthetic_episode("a_s0", steps=6, hw=(24, 32))
+    with pytest.raises(DatasetError, match="no camera pose"):
+        write_dataset(tmp_path / "c", [ep], 10.0, pose_frame="camera")
+    ep = type(ep)(ep.episode_id, ep.task, ep.modality, ep.t_s, ep.steps, ep.step_valid,
+                  ep.images, look_at((1.0, 0.8, 0.7), (0.1, 0.0, 0.2)))  # fmt: skip
+    write_dataset(tmp_path / "c", [ep], 10.0, pose_frame="camera")
+    assert ChunkDataset(tmp_path / "c", 4, (24, 32)).pose_frame == "camera"
+    write_dataset(tmp_path / "b", [ep], 10.0)
+    assert ChunkDataset(tmp_path / "b", 4, (24, 32)).pose_frame == "base"
+    assert ChunkDataset(tmp_path / "b", 4, (24, 32)).gripper_feature == "command"
+    path = tmp_path / "c" / "manifest.json"
+    text = path.read_text()
+    path.write_text(text.replace('"pose_frame": "camera"', '"pose_frame": "tool"'))
+    with pytest.raises(DatasetError, match="pose_frame 'tool'"):
+        read_manifest(tmp_path / "c")
+    path.write_text(text.replace('"gripper": "command"', '"gripper": "force"'))
+    with pytest.raises(DatasetError, match="gripper 'force'"):
+        read_manifest(tmp_path / "c")
+    # a dataset from before these keys: base-frame poses, recorded openings
+    path.write_text(
+        text.replace('"pose_frame": "camera",', "").replace('"gripper": "command",', "")
+    )
+    old = ChunkDataset(tmp_path / "c", 4, (24, 32))
+    assert (old.pose_frame, old.gripper_feature) == ("base", "opening")
+
+
+def test_deployed_gripper_state_is_the_command_in_force() -> None:
+    """On a 4.5 cm block the mock gripper reads 0.69 while the demonstrator's hand read 0.40:
+    a policy trained on commands is given the command, never the reading."""
+    from learning.deploy.policy import gripper_state
+
+    holding = SimpleNamespace(robot=SimpleNamespace(gripper=0.69), gripper_command=0.0)
+    assert gripper_state(holding, "command") == 0.0  # type: ignore[arg-type]
+    assert gripper_state(holding, "opening") == 0.69  # type: ignore[arg-type]
+    before = SimpleNamespace(robot=SimpleNamespace(gripper=0.97), gripper_command=None)
+    assert gripper_state(before, "command") == 1.0  # type: ignore[arg-type]

@@ -40,12 +40,14 @@ def run(args: argparse.Namespace) -> int:
             args.size,
             Path(args.preview) if args.preview else None,
             on_episode=tick,
+            pose_frame=args.pose_frame,
         )
     emit(
         args,
         summary,
         f"dataset {summary['dataset']}: {summary['episodes']} episodes, "
-        f"{summary['steps']} steps at {summary['rate_hz']} Hz",
+        f"{summary['steps']} steps at {summary['rate_hz']} Hz, poses in the "
+        f"{summary['pose_frame']} frame",
     )
     return 0
 
@@ -60,5 +62,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--out", required=True, help="dataset folder or name under datasets/")
     p.add_argument("--size", type=parse_hw, default=(120, 160), help="stored image size HxW")
     p.add_argument("--preview", default=None, help="folder for PNG previews of masks and lines")
+    p.add_argument(
+        "--pose-frame",
+        choices=("camera", "base"),
+        default="camera",
+        help="frame of the TCP poses in observations and actions: the external camera's "
+        "(default; independent of where the robot base stood) or the robot base's",
+    )
     add_common(p)
     p.set_defaults(func=run)

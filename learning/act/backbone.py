@@ -3,7 +3,9 @@
 Parameter names follow torchvision's ``resnet18`` state dict (``conv1``, ``bn1``, ``layer1.0.conv1``
 ``layer2.0.downsample.0`` ...), so torchvision's pretrained weights load from a local file with
 ``load_pretrained``. The classifier head (``fc``) is not built: the policy uses the layer4 feature
-map (stride 32).
+map, at stride 32 as in torchvision, or at stride 16 with layer4 dilated instead of strided
+(DETR's "DC5"; same parameters, four times the tokens, for small images where a stride-32 map is
+only a few cells across).
 """
 
 from __future__ import annotations
@@ -48,11 +50,11 @@ def make_norm(kind: str, channels: int) -> nn.Module:
 class BasicBlock(nn.Module):
     """Two 3x3 convolutions with a residual connection (projection when the shape changes)."""
 
-    def __init__(self, c_in: int, c_out: int, stride: int, norm: str) -> None:
+    def __init__(self, c_in: int, c_out: int, stride: int, norm: str, dilation: int = 1) -> None:
         super().__init__()
-        self.conv1 = nn.Conv2d(c_in, c_out, 3, stride, 1, bias=False)
+        self.conv1 = nn.Conv2d(c_in, c_out, 3, stride, dilation, dilation, bias=False)
         self.bn1 = make_norm(norm, c_out)
-        self.conv2 = nn.Conv2d(c_out, c_out, 3, 1, 1, bias=False)
+        self.conv2 = nn.Conv2d(c_out, c_out, 3, 1, dilation, dilation, bias=False)
         self.bn2 = make_norm(norm, c_out)
         self.relu = nn.ReLU(inplace=True)
         self.downsample: nn.Module | None = None
@@ -69,13 +71,16 @@ class BasicBlock(nn.Module):
 
 
 class ResNet18(nn.Module):
-    """ResNet18 trunk: (B, 3, H, W) normalised RGB -> (B, 8*width, ceil(H/32), ceil(W/32)).
+    """ResNet18 trunk: (B, 3, H, W) normalised RGB -> (B, 8*width, ceil(H/s), ceil(W/s)).
 
     width: stem channels (64 for the standard network, whose output has 512 channels).
+    stride: output stride s, 32 (torchvision) or 16 (layer4 dilated, see the module docstring).
     """
 
-    def __init__(self, width: int = 64, norm: str = "frozen_bn") -> None:
+    def __init__(self, width: int = 64, norm: str = "frozen_bn", stride: int = 32) -> None:
         super().__init__()
+        if stride not in (16, 32):
+            raise ValueError(f"ResNet18 output stride must be 16 or 32, got {stride}")
         self.out_channels = 8 * width
         self.conv1 = nn.Conv2d(3, width, 7, 2, 3, bias=False)
         self.bn1 = make_norm(norm, width)
@@ -83,10 +88,12 @@ class ResNet18(nn.Module):
         self.maxpool = nn.MaxPool2d(3, 2, 1)
         chans = [width, width, 2 * width, 4 * width, 8 * width]
         for i in range(4):
-            stride = 1 if i == 0 else 2
+            dc5 = i == 3 and stride == 16
+            step = 1 if i == 0 or dc5 else 2
+            dil = 2 if dc5 else 1
             layer = nn.Sequential(
-                BasicBlock(chans[i], chans[i + 1], stride, norm),
-                BasicBlock(chans[i + 1], chans[i + 1], 1, norm),
+                BasicBlock(chans[i], chans[i + 1], step, norm),
+                BasicBlock(chans[i + 1], chans[i + 1], 1, norm, dil),
             )
             self.add_module(f"layer{i + 1}", layer)
         for m in self.modules():

@@ -25,7 +25,8 @@ class ACTConfig:
     views (egocentric + external = 2). image_hw: (height, width) [px] the images are resized to.
     backbone_width: channels of the ResNet18 stem (64 = torchvision's ResNet18, 512 features out).
     backbone_norm: ``frozen_bn`` (the paper; meaningful with pretrained weights) or ``group``
-    (GroupNorm, trainable; for training the backbone from scratch).
+    (GroupNorm, trainable; for training the backbone from scratch). backbone_stride: output
+    stride of the feature map, 32 (the paper) or 16 (layer4 dilated; for small images).
     """
 
     state_dim: int = 16
@@ -35,6 +36,7 @@ class ACTConfig:
     image_hw: tuple[int, int] = (480, 640)
     backbone_width: int = 64
     backbone_norm: str = "frozen_bn"
+    backbone_stride: int = 32
     pretrained_backbone: str | None = None
     hidden_dim: int = 512
     dim_feedforward: int = 3200
@@ -76,6 +78,10 @@ class ACTConfig:
                 f"ACTConfig.hidden_dim ({self.hidden_dim}) must be divisible by nheads "
                 f"({self.nheads})"
             )
+        if self.backbone_stride not in (16, 32):
+            raise ValueError(
+                f"ACTConfig.backbone_stride must be 16 or 32, got {self.backbone_stride}"
+            )
         if self.backbone_norm not in ("frozen_bn", "group"):
             raise ValueError(
                 f"ACTConfig.backbone_norm must be frozen_bn or group, got {self.backbone_norm!r}"
@@ -112,6 +118,7 @@ class ACTConfig:
             "n_views",
             "backbone_width",
             "backbone_norm",
+            "backbone_stride",
             "hidden_dim",
             "dim_feedforward",
             "nheads",
@@ -126,7 +133,9 @@ class ACTConfig:
 PAPER = ACTConfig()
 
 #: Small enough to train in minutes on two CPU cores: 96x128 images, a quarter-width ResNet18
-#: (GroupNorm, from scratch), hidden 128, 2 encoder / 2 decoder layers. Chunk 40 dataset steps
+#: (GroupNorm, from scratch) at output stride 16 (6x8 feature cells per view: at stride 32 the
+#: 3x4 map was too coarse to place a grasp within the gripper's ~2 cm tolerance), hidden 128,
+#: 2 encoder / 2 decoder layers. Chunk 40 dataset steps
 #: (4 s at 10 Hz = 100 control steps at 25 Hz). lr is higher than the paper's because nothing is
 #: pretrained and the run is ~100x shorter.
 CPU = ACTConfig(
@@ -134,6 +143,7 @@ CPU = ACTConfig(
     image_hw=(96, 128),
     backbone_width=16,
     backbone_norm="group",
+    backbone_stride=16,
     hidden_dim=128,
     dim_feedforward=512,
     nheads=4,
@@ -143,7 +153,7 @@ CPU = ACTConfig(
     lr=3e-4,
     lr_backbone=3e-4,
     batch_size=16,
-    steps=4000,
+    steps=6000,
 )
 
 PRESETS: dict[str, ACTConfig] = {"paper": PAPER, "cpu": CPU}

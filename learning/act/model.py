@@ -54,7 +54,7 @@ class ACT(nn.Module):
         c = config
         self.config = c
         d = c.hidden_dim
-        self.backbone = ResNet18(c.backbone_width, c.backbone_norm)
+        self.backbone = ResNet18(c.backbone_width, c.backbone_norm, c.backbone_stride)
         if c.pretrained_backbone:
             load_pretrained(self.backbone, c.pretrained_backbone)
         self.input_proj = nn.Conv2d(self.backbone.out_channels, d, 1)

@@ -6,10 +6,18 @@ reads a fresh observation (older than ``stale_s`` -> stop), starts a new chunk e
 joint target, passes it through the safety gate (refusal -> stop) and sends it with a binary
 gripper command. Until the first chunk arrives the robot holds still (nothing is sent). A target
 faster than the speed limit is slowed (rate limiter) before the gate sees it.
+
+When the binary gripper command changes, the arm holds its last commanded q and the policy's
+clock (the tick index the ensembler and planner run on) stops until the gripper has settled:
+its reading reached the command, or stopped changing (closed on an object), or ``gripper_wait_s``
+passed. A demonstrator's hand closes in a few hundred milliseconds and the arm lifts right after;
+a real gripper (and the mock's, 0.5 s end to end) is slower, and lifting while its fingers are
+still closing drops the object. Watchdog, stop request and gate run on every tick as usual.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import threading
 from collections.abc import Callable
@@ -47,7 +55,9 @@ class ObservationSource(Protocol):
 class DeployConfig:
     """rate_hz: control rate; replan_every: ticks between chunks; ensemble_m: weight decay of
     older proposals; smoothing_tau_s: low-pass time constant [s]; stale_s: observation age that
-    stops the robot [s]; gripper_threshold: opening above which the gripper is commanded open."""
+    stops the robot [s]; gripper_threshold: opening above which the gripper is commanded open;
+    gripper_wait_s: longest hold for the gripper to settle after its command changed [s]
+    (0: never hold; see the module docstring)."""
 
     rate_hz: float = 25.0
     replan_every: int = 25
@@ -55,6 +65,7 @@ class DeployConfig:
     smoothing_tau_s: float = 0.04
     stale_s: float = 0.2
     gripper_threshold: float = 0.5
+    gripper_wait_s: float = 1.0
     synchronous: bool = False
 
     @property
@@ -103,6 +114,10 @@ class ControlLoop:
         self._stop_request = threading.Event()
         self.stopped: SafetyDecision | None = None
         self._last_sent: FloatArray | None = None
+        self._grip_cmd: float | None = None
+        self._grip_wait_until: int | None = None  # [ns] while holding for the gripper
+        self._grip_reading: float | None = None
+        self._grip_start: float | None = None
 
     def request_stop(self) -> None:
         """Ask for a stop; the next tick (within one period) sends stopJ."""
@@ -152,8 +167,14 @@ class ControlLoop:
         k = self.tick_index
         for observe in self.observers:
             observe(obs)
+        if self._grip_wait_until is not None:
+            held = self._hold_for_gripper(obs)
+            if held is not None:
+                return held
         try:
-            if k >= self._next_plan and self.planner.submit(k, obs):
+            if k >= self._next_plan and self.planner.submit(
+                k, dataclasses.replace(obs, gripper_command=self._grip_cmd)
+            ):
                 self._next_plan = k + c.replan_every
             for pc in self.planner.poll():
                 self._add_chunk(pc)
@@ -172,7 +193,42 @@ class ControlLoop:
             self.stopped = decision
             log.warning("deployment stopped: %s: %s", decision.reason, decision.detail)
             return TickResult(k, stop=decision)
-        sent = self.robot.servo_j(q)
         grip = 1.0 if a[6] >= c.gripper_threshold else 0.0
+        if self._grip_cmd is not None and grip != self._grip_cmd and c.gripper_wait_s > 0:
+            # hold here (the arm where it was last sent), close/open, and wait for the fingers
+            self._grip_cmd, self._grip_reading = grip, None
+            self._grip_start = float(obs.robot.gripper)
+            self._grip_wait_until = self.clock() + int(c.gripper_wait_s * 1e9)
+            self.robot.set_gripper(grip)
+            self.tick_index = k  # this tick's action is taken again once the gripper settled
+            held = self._hold_for_gripper(obs)
+            if held is not None:
+                return held
+        sent = self.robot.servo_j(q)
+        self._grip_cmd = grip
         self.robot.set_gripper(grip)
         return TickResult(k, np.asarray(sent), grip)
+
+    def _hold_for_gripper(self, obs: Observation) -> TickResult | None:
+        """While the gripper settles: hold the arm at the last sent q and return the tick's
+        result; None once it settled (the tick goes on normally)."""
+        assert self._grip_wait_until is not None and self._grip_cmd is not None
+        reading = float(obs.robot.gripper)
+        reached = abs(reading - self._grip_cmd) < 0.02
+        moved = self._grip_start is not None and abs(reading - self._grip_start) > 0.02
+        still = (
+            moved and self._grip_reading is not None and abs(reading - self._grip_reading) < 1e-3
+        )
+        self._grip_reading = reading
+        if reached or still or self.clock() >= self._grip_wait_until:
+            self._grip_wait_until = None
+            return None
+        q = obs.robot.q if self._last_sent is None else self._last_sent
+        decision = self.gate.check(q, obs.robot.q, self.clock())
+        if not decision.ok:
+            self.robot.stop()
+            self.stopped = decision
+            log.warning("deployment stopped: %s: %s", decision.reason, decision.detail)
+            return TickResult(self.tick_index, stop=decision)
+        sent = self.robot.servo_j(q)
+        return TickResult(self.tick_index, np.asarray(sent), self._grip_cmd)

@@ -31,7 +31,9 @@ class ObservationError(ValueError):
 @dataclass(frozen=True)
 class Observation:
     """One synchronous observation. t_ns: time of its oldest stream [ns]; images RGB (H, W, 3)
-    with their camera models; depth_m (H, W) [m] aligned with ``ext`` or None."""
+    with their camera models; depth_m (H, W) [m] aligned with ``ext`` or None; gripper_command:
+    the binary gripper command in force (1 open, 0 closed; set by the control loop), None before
+    the first one (then the robot's reading decides)."""
 
     t_ns: int
     ext: NDArray[np.uint8]
@@ -42,11 +44,36 @@ class Observation:
     T_world_base: FloatArray
     T_tool0_tcp: FloatArray
     depth_m: FloatArray | None = None
+    gripper_command: float | None = None
 
 
-def state_vector(robot: RobotState) -> FloatArray:
-    """The 16-D step vector of the robot's measured state."""
-    v = features.step_vector(robot.q, robot.T_base_tcp, robot.gripper)
+def gripper_state(obs: Observation, feature: str) -> float:
+    """The gripper entry of the state vector: the command in force (``command``; before any, the
+    robot's reading >= 0.5 counts as open) or the measured opening (``opening``)."""
+    if feature == "opening":
+        return float(obs.robot.gripper)
+    if obs.gripper_command is not None:
+        return float(obs.gripper_command)
+    return 1.0 if obs.robot.gripper >= 0.5 else 0.0
+
+
+def T_base_frame(obs: Observation, pose_frame: str) -> FloatArray:
+    """The policy's pose frame in the robot base frame, from the live calibration (4x4)."""
+    T_base_cam = np.linalg.inv(obs.T_world_base) @ obs.ext_view.T_world_cam
+    try:
+        return features.T_base_frame(pose_frame, T_base_cam)
+    except ValueError as exc:
+        raise ObservationError(str(exc)) from None
+
+
+def state_vector(
+    robot: RobotState, T_base_frame: FloatArray | None = None, gripper: float | None = None
+) -> FloatArray:
+    """The 16-D step vector of the robot's measured state, its TCP pose in the frame whose pose
+    in the base frame is ``T_base_frame`` (None: the base frame); ``gripper``: the gripper entry
+    (None: the measured opening)."""
+    T = robot.T_base_tcp if T_base_frame is None else np.linalg.inv(T_base_frame) @ robot.T_base_tcp
+    v = features.step_vector(robot.q, T, robot.gripper if gripper is None else gripper)
     if not np.all(np.isfinite(v)):
         raise ObservationError("robot state contains NaN or inf")
     return v
@@ -78,9 +105,12 @@ class PolicyRunner:
 
     @torch.no_grad()
     def predict(self, obs: Observation) -> FloatArray:
-        """Action chunk (h, 16) [rad, m, -, opening] for the observation."""
+        """Action chunk (h, 16) [rad, m, -, opening] for the observation; its TCP poses in the
+        policy's pose frame (``bundle.data.pose_frame``; see learning.deploy.targets)."""
         stats = self.bundle.data.stats
-        state = stats.state.normalize(state_vector(obs.robot))
+        frame = T_base_frame(obs, self.bundle.data.pose_frame)
+        grip = gripper_state(obs, self.bundle.data.gripper_feature)
+        state = stats.state.normalize(state_vector(obs.robot, frame, grip))
         images = self.processed_images(obs)
         im = torch.from_numpy(images).permute(0, 3, 1, 2).float().div_(255.0)[None]
         st = torch.from_numpy(state).float()[None]

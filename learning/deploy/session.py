@@ -121,7 +121,12 @@ def make_loop(
     source = HalSource(robot, camera, headset, calibration, c.stale_s)
     observers = (EnvironmentUpdater(gate, environment_every),) if environment_every > 0 else ()
     use_joints = actions == "joint" or (actions == "auto" and bundle.data.joint_actions)
-    to_targets = joint_targets if use_joints else pose_targets
+    frame = bundle.data.pose_frame
+
+    def to_pose_targets(chunk: FloatArray, obs: Observation) -> FloatArray:
+        return pose_targets(chunk, obs, frame)
+
+    to_targets = joint_targets if use_joints else to_pose_targets
     return ControlLoop(
         runner.predict, source, robot, gate, bundle.data.rate_hz, clock, c, to_targets, observers
     )

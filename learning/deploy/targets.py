@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 
 from core.ik import ik_solutions
 from learning import features
-from learning.deploy.policy import Observation
+from learning.deploy.policy import Observation, T_base_frame
 
 FloatArray = NDArray[np.float64]
 
@@ -22,12 +22,14 @@ def joint_targets(chunk: FloatArray, obs: Observation | None = None) -> FloatArr
     return np.hstack([chunk[:, features.Q], chunk[:, features.GRIPPER : features.GRIPPER + 1]])
 
 
-def pose_targets(chunk: FloatArray, obs: Observation) -> FloatArray:
-    """(h, 16) actions -> (h, 7) by IK of the TCP poses, starting from the observed q."""
+def pose_targets(chunk: FloatArray, obs: Observation, pose_frame: str = "base") -> FloatArray:
+    """(h, 16) actions -> (h, 7) by IK of the TCP poses, starting from the observed q. The poses
+    are in ``pose_frame`` (the policy's), taken to the base frame with the live calibration."""
+    T_base_f = T_base_frame(obs, pose_frame)
     q_prev = np.asarray(obs.robot.q, np.float64)
     out = np.full((len(chunk), 7), np.nan)
     for k, row in enumerate(chunk):
-        sols = ik_solutions(features.pose_from_vector(row), obs.T_tool0_tcp, q_prev)
+        sols = ik_solutions(T_base_f @ features.pose_from_vector(row), obs.T_tool0_tcp, q_prev)
         if len(sols):
             q_prev = sols[int(np.argmin(np.abs(sols - q_prev).max(axis=1)))]
             out[k, :6] = q_prev

@@ -6,6 +6,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from learning import features
 from learning.dataset import DatasetError, Episode, write_dataset
 from learning.processing.episode import process_episode
 from learning.processing.masks import Segmenter
@@ -45,8 +46,11 @@ def build_dataset(
     preview: Path | None = None,
     segmenter: Segmenter | None = None,
     on_episode: Callable[[int, int, str], None] | None = None,
+    pose_frame: str = "camera",
 ) -> dict[str, Any]:
-    """Process ``records`` into the dataset folder ``out``; returns a summary."""
+    """Process ``records`` into the dataset folder ``out``; returns a summary. ``pose_frame``:
+    the frame of the TCP poses in observations and actions (learning.features)."""
+    features.check_pose_frame(pose_frame)
     if not records:
         raise DatasetError("no complete episodes match; record some first (`armimic record`)")
     episodes: list[Episode] = []
@@ -54,18 +58,19 @@ def build_dataset(
     for k, rec in enumerate(records):
         ep = read_aligned(store.file_path(rec))
         rates.add(ep.meta.rate_hz)
-        episodes += process_episode(ep, out_hw, segmenter, preview)
+        episodes += process_episode(ep, out_hw, segmenter, preview, pose_frame)
         if on_episode:
             on_episode(k + 1, len(records), rec.id)
     if len(rates) != 1:
         raise DatasetError(f"episodes were recorded at different rates {sorted(rates)} Hz")
     rate = rates.pop()
     source = [{"id": r.id, "task": r.task, "modality": r.modality, "file": r.file} for r in records]
-    write_dataset(out, episodes, rate, {"source_episodes": source})
+    write_dataset(out, episodes, rate, {"source_episodes": source}, pose_frame=pose_frame)
     return {
         "dataset": str(out),
         "episodes": len(records),
         "segments": len(episodes),
         "steps": sum(len(e.steps) for e in episodes),
         "rate_hz": rate,
+        "pose_frame": pose_frame,
     }

@@ -41,19 +41,30 @@ def _tcp_poses(ep: AlignedEpisode) -> FloatArray:
     return np.einsum("nij,njk->nik", T_base_world, ep.T_world_wrist) @ ep.calibration.T_wrist_tcp
 
 
-def step_vectors(ep: AlignedEpisode) -> tuple[FloatArray, NDArray[np.bool_]]:
-    """(N, 16) observation/action vectors of every step and which dims the episode has."""
+def step_vectors(
+    ep: AlignedEpisode, pose_frame: str = "camera"
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """(N, 16) observation/action vectors of every step and which dims the episode has; TCP
+    poses in ``pose_frame`` (``camera``: the external camera's optical frame, ``base``: the
+    robot base frame; see learning.features)."""
     has_q = bool(np.all(np.isfinite(ep.q)))
     if ep.modality != "hand" and not has_q:
         raise DatasetError(f"episode {ep.id} ({ep.modality}): joint angles missing or NaN")
     if not np.all(np.isfinite(ep.gripper)):
         raise DatasetError(f"episode {ep.id}: gripper stream missing or NaN")
     T = _tcp_poses(ep)
+    if features.check_pose_frame(pose_frame) == "camera":
+        if ep.T_world_cam is None or not np.all(np.isfinite(ep.T_world_cam)):
+            raise DatasetError(
+                f"episode {ep.id}: no external camera calibration for pose frame 'camera'"
+            )
+        # per step: the base may be re-calibrated within a recording
+        T_cam_base = np.einsum("ij,njk->nik", np.linalg.inv(ep.T_world_cam), ep.T_world_base)
+        T = T_cam_base @ T
+    # the binary command (1 open, 0 closed): see learning.features
+    grip = np.where(np.asarray(ep.gripper_closed, bool), 0.0, 1.0)
     vecs = np.stack(
-        [
-            features.step_vector(ep.q[i] if has_q else None, T[i], ep.gripper[i])
-            for i in range(ep.n_steps)
-        ]
+        [features.step_vector(ep.q[i] if has_q else None, T[i], grip[i]) for i in range(ep.n_steps)]
     )
     valid = features.VALID_WITH_JOINTS if has_q else features.VALID_POSE_ONLY
     return vecs, valid.copy()
@@ -96,8 +107,10 @@ def process_episode(
     out_hw: tuple[int, int],
     segmenter: Segmenter | None = None,
     preview: Path | None = None,
+    pose_frame: str = "camera",
 ) -> list[Episode]:
-    """Masked, red-lined images and step vectors, split at pauses; ``preview`` gets PNGs."""
+    """Masked, red-lined images and step vectors (TCP poses in ``pose_frame``), split at pauses;
+    ``preview`` gets PNGs."""
     if ep.ext_color is None or ep.ego_color is None:
         missing = [
             n for n, v in (("ext_color", ep.ext_color), ("ego_color", ep.ego_color)) if v is None
@@ -105,7 +118,7 @@ def process_episode(
         raise DatasetError(f"episode {ep.id}: missing image stream(s) {missing}")
     if ep.intrinsics is None or ep.T_world_cam is None:
         raise DatasetError(f"episode {ep.id}: no external camera calibration")
-    vecs, valid = step_vectors(ep)
+    vecs, valid = step_vectors(ep, pose_frame)
     ext = view_from_intrinsics(ep.intrinsics, ep.T_world_cam)
     depth = None if ep.depth is None else ep.depth.astype(np.float64) * ep.depth_scale
     actor = actor_of(ep.modality)
