@@ -127,7 +127,9 @@ class SafetyMode(enum.StrEnum):
 @dataclass(frozen=True, slots=True)
 class RobotState:
     """State of an arm. q [rad], qd [rad/s], T_base_tcp 4x4 [m], gripper opening in [0, 1]
-    (1 = fully open), gripper_object: name of the grasped object (simulation only) or None."""
+    (1 = fully open), gripper_object: name of the grasped object (simulation only) or None,
+    gripper_command: the opening last commanded in [0, 1] (None: unknown). Holding an object the
+    fingers stop at its width, so the opening alone does not tell whether a close was commanded."""
 
     t_ns: int
     q: FloatArray
@@ -137,6 +139,7 @@ class RobotState:
     robot_mode: RobotMode
     safety_mode: SafetyMode
     gripper_object: str | None = None
+    gripper_command: float | None = None
 
     @property
     def protective_stop(self) -> bool:

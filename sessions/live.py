@@ -560,7 +560,9 @@ class LiveSession:
         if real_arm and robot is not None and robot.is_connected:
             state = robot.read_state()  # the real arm is what these modalities record
             joints = JointSample(state.t_ns, state.q, "robot")
-            gripper = GripperSample(state.t_ns, float(state.gripper), state.gripper < 0.5)
+            # closed = the command (fingers stopped on an object read half open)
+            cmd = state.gripper if state.gripper_command is None else state.gripper_command
+            gripper = GripperSample(state.t_ns, float(state.gripper), cmd < 0.5)
             poses["tcp"] = StampedPose(state.t_ns, state.T_base_tcp)
         # a headset link that renders the robot overlay offers read_overlay() -> image | None
         overlay = getattr(self.devices.headset, "read_overlay", None)

@@ -190,8 +190,12 @@ def test_deployed_gripper_state_is_the_command_in_force() -> None:
     a policy trained on commands is given the command, never the reading."""
     from learning.deploy.policy import gripper_state
 
-    holding = SimpleNamespace(robot=SimpleNamespace(gripper=0.69), gripper_command=0.0)
+    robot = SimpleNamespace(gripper=0.69, gripper_command=None)
+    holding = SimpleNamespace(robot=robot, gripper_command=0.0)
     assert gripper_state(holding, "command") == 0.0  # type: ignore[arg-type]
     assert gripper_state(holding, "opening") == 0.69  # type: ignore[arg-type]
-    before = SimpleNamespace(robot=SimpleNamespace(gripper=0.97), gripper_command=None)
+    # before the loop's first command: the robot's record of its command, else its reading
+    before = SimpleNamespace(robot=robot, gripper_command=None)
     assert gripper_state(before, "command") == 1.0  # type: ignore[arg-type]
+    robot.gripper_command = 0.0
+    assert gripper_state(before, "command") == 0.0  # type: ignore[arg-type]

@@ -158,7 +158,10 @@ def test_a_closed_gripper_running_into_an_object_does_not_pick_it_up(robot):
     robot.world.step(0.6)
     robot.close_gripper()  # closing around it grasps
     robot.world.step(0.6)
-    assert robot.read_state().gripper_object == "block"
+    state = robot.read_state()
+    assert state.gripper_object == "block"
+    # the fingers stopped at the block's width; the state still says a close was commanded
+    assert state.gripper > 0.5 and state.gripper_command == 0.0
 
 
 def test_a_held_object_is_never_pushed_below_the_table_top(robot):

@@ -82,6 +82,7 @@ def test_gripper_drives_the_standard_digital_output(robot: URRobot, fake: FakeUR
     assert robot.close_gripper() == 0.0
     assert fake.digital_output(0)
     assert wait_until(lambda: robot.read_state().gripper == 0.0)
+    assert robot.read_state().gripper_command == 0.0  # a digital output: reading = command
     assert robot.set_gripper(0.7) == 1.0
     assert not fake.digital_output(0)
     assert wait_until(lambda: robot.read_state().gripper == 1.0)

@@ -91,7 +91,7 @@ class MockRobot(RobotArm):
             return RobotState(
                 t_ns=w.t_ns, q=sim.q.copy(), qd=sim.qd.copy(), T_base_tcp=sim.T_base_tcp,
                 gripper=sim.gripper, robot_mode=sim.robot_mode, safety_mode=sim.safety_mode,
-                gripper_object=held,
+                gripper_object=held, gripper_command=float(sim.gripper_target),
             )  # fmt: skip
 
     # ----------------------------------------------------------------- motion

@@ -160,6 +160,9 @@ class URRobot(RobotArm):
             T_base_tcp=_pose_to_matrix(d[cl.D_TCP : cl.D_GRIPPER]),
             gripper=float(d[cl.D_GRIPPER]),
             robot_mode=robot_mode,
+            # the gripper is a digital output: its reading is the command itself
+            gripper_command=float(d[cl.D_GRIPPER]) if self.config.gripper_output is not None
+            else None,
             safety_mode=safety_mode_from_ur(int(i[cl.I_SAFETY_MODE])),
         )
 

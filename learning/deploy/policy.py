@@ -48,13 +48,17 @@ class Observation:
 
 
 def gripper_state(obs: Observation, feature: str) -> float:
-    """The gripper entry of the state vector: the command in force (``command``; before any, the
-    robot's reading >= 0.5 counts as open) or the measured opening (``opening``)."""
+    """The gripper entry of the state vector: the command in force (``command``: the loop's, else
+    the robot's own record of it, else its reading >= 0.5 counts as open) or the measured opening
+    (``opening``)."""
     if feature == "opening":
         return float(obs.robot.gripper)
-    if obs.gripper_command is not None:
-        return float(obs.gripper_command)
-    return 1.0 if obs.robot.gripper >= 0.5 else 0.0
+    cmd = obs.gripper_command
+    if cmd is None:
+        cmd = obs.robot.gripper_command
+    if cmd is None:
+        cmd = obs.robot.gripper
+    return 1.0 if cmd >= 0.5 else 0.0
 
 
 def T_base_frame(obs: Observation, pose_frame: str) -> FloatArray:
