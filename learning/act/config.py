@@ -153,7 +153,7 @@ CPU = ACTConfig(
     lr=3e-4,
     lr_backbone=3e-4,
     batch_size=16,
-    steps=6000,
+    steps=9000,
 )
 
 PRESETS: dict[str, ACTConfig] = {"paper": PAPER, "cpu": CPU}
