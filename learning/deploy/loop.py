@@ -130,6 +130,13 @@ class ControlLoop:
         self.stopped = d
         return TickResult(self.tick_index, stop=d)
 
+    def _refused(self, k: int, decision: SafetyDecision) -> TickResult:
+        """The gate refused a command: stop the robot and stay stopped."""
+        self.robot.stop()
+        self.stopped = decision
+        log.warning("deployment stopped: %s: %s", decision.reason, decision.detail)
+        return TickResult(k, stop=decision)
+
     def _add_chunk(self, pc: PlannedChunk) -> None:
         targets = self.to_targets(pc.actions, pc.observation)
         now = np.append(pc.observation.robot.q, pc.observation.robot.gripper)
@@ -189,10 +196,7 @@ class ControlLoop:
         q = self._rate_limit(self.lowpass(a[:6]), obs.robot.q)
         decision = self.gate.check(q, obs.robot.q, self.clock())
         if not decision.ok:
-            self.robot.stop()
-            self.stopped = decision
-            log.warning("deployment stopped: %s: %s", decision.reason, decision.detail)
-            return TickResult(k, stop=decision)
+            return self._refused(k, decision)
         grip = 1.0 if a[6] >= c.gripper_threshold else 0.0
         if self._grip_cmd is not None and grip != self._grip_cmd and c.gripper_wait_s > 0:
             # hold here (the arm where it was last sent), close/open, and wait for the fingers
@@ -226,9 +230,6 @@ class ControlLoop:
         q = obs.robot.q if self._last_sent is None else self._last_sent
         decision = self.gate.check(q, obs.robot.q, self.clock())
         if not decision.ok:
-            self.robot.stop()
-            self.stopped = decision
-            log.warning("deployment stopped: %s: %s", decision.reason, decision.detail)
-            return TickResult(self.tick_index, stop=decision)
+            return self._refused(self.tick_index, decision)
         sent = self.robot.servo_j(q)
         return TickResult(self.tick_index, np.asarray(sent), self._grip_cmd)
