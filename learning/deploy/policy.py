@@ -71,12 +71,12 @@ def T_base_frame(obs: Observation, pose_frame: str) -> FloatArray:
 
 
 def state_vector(
-    robot: RobotState, T_base_frame: FloatArray | None = None, gripper: float | None = None
+    robot: RobotState, T_base_f: FloatArray | None = None, gripper: float | None = None
 ) -> FloatArray:
     """The 16-D step vector of the robot's measured state, its TCP pose in the frame whose pose
-    in the base frame is ``T_base_frame`` (None: the base frame); ``gripper``: the gripper entry
+    in the base frame is ``T_base_f`` (None: the base frame); ``gripper``: the gripper entry
     (None: the measured opening)."""
-    T = robot.T_base_tcp if T_base_frame is None else np.linalg.inv(T_base_frame) @ robot.T_base_tcp
+    T = robot.T_base_tcp if T_base_f is None else np.linalg.inv(T_base_f) @ robot.T_base_tcp
     v = features.step_vector(robot.q, T, robot.gripper if gripper is None else gripper)
     if not np.all(np.isfinite(v)):
         raise ObservationError("robot state contains NaN or inf")
