@@ -29,6 +29,7 @@ from hal.quest.server import HeadsetServer
 from hal.quest.simulator import HeadsetSimulator
 from hal.quest.sources import ScriptedOperator
 from hal.quest.tls import client_context
+from tests.polling import wait_until
 from tests.test_quest_protocol import frames, valid_sample
 
 TOKEN = "test-token-123"
@@ -53,15 +54,6 @@ def paired(server: HeadsetServer, channel: str = "pose",
         ws.send(p.encode_hello(0, 0, TOKEN, channel))
         assert recv(ws)["type"] == "welcome"
         yield ws
-
-
-def wait_until(predicate: Any, polls: int = 500) -> bool:
-    """Poll a condition (bounded number of 10 ms sleeps); the test asserts on state, not time."""
-    for _ in range(polls):
-        if predicate():
-            return True
-        time.sleep(0.01)
-    return bool(predicate())
 
 
 @pytest.mark.parametrize(

@@ -5,8 +5,7 @@ ur_rtde's ports are fixed, so every fake here binds its own 127.0.0.x address.
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 
 import dashboard_client  # a missing ur_rtde fails this module loudly; it never skips
 import numpy as np
@@ -16,19 +15,11 @@ import rtde_receive
 
 from core.robot import Q_HOME
 from hal.ur import FakeURProcess
+from tests.polling import wait_until
 
 pytestmark = pytest.mark.ur
 
 HOST = "127.0.0.21"
-
-
-def wait_until(predicate: Callable[[], bool], attempts: int = 500) -> bool:
-    """Poll a condition a bounded number of times (10 ms apart)."""
-    for _ in range(attempts):
-        if predicate():
-            return True
-        time.sleep(0.01)
-    return False
 
 
 @pytest.fixture(scope="module")

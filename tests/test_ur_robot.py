@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -13,17 +13,9 @@ from core.robot import Q_HOME, Q_MAX
 from hal.errors import DeviceConnectionError, ProtectiveStopError
 from hal.types import RobotMode, SafetyMode
 from hal.ur import FakeURProcess, URConfig, URRobot
+from tests.polling import wait_until
 
 pytestmark = pytest.mark.ur
-
-
-def wait_until(predicate: Callable[[], bool], attempts: int = 500) -> bool:
-    """Poll a condition a bounded number of times (10 ms apart)."""
-    for _ in range(attempts):
-        if predicate():
-            return True
-        time.sleep(0.01)
-    return False
 
 
 @pytest.fixture(scope="module")
