@@ -33,7 +33,7 @@ import torch
 from numpy.typing import NDArray
 
 from learning import features
-from learning.normalization import DatasetStats, Normalizer
+from learning.normalization import STD_FLOOR, DatasetStats, Normalizer
 
 VERSION = 1
 VIEWS = ("ego", "ext")
@@ -283,10 +283,36 @@ def chunk_at(
     return future, is_pad
 
 
+def relative_position_normalizer(
+    action: Normalizer, episodes: list[LoadedEpisode], chunk_size: int
+) -> Normalizer:
+    """``action`` with its TCP position dims refitted to the offsets a relative chunk holds:
+    steps[t+k] - steps[t] for every step t and 1 <= k <= chunk_size inside the episode (padding
+    is masked out of the loss, so it does not count)."""
+    total, sq, n = np.zeros(3), np.zeros(3), 0
+    for e in episodes:
+        p = np.asarray(e.steps[:, features.POS], np.float64)
+        for k in range(1, min(chunk_size, len(p) - 1) + 1):
+            d = p[k:] - p[:-k]
+            total += d.sum(0)
+            sq += (d**2).sum(0)
+            n += len(d)
+    if n == 0:
+        raise DatasetError("relative positions: no episode has two steps")
+    mean = total / n
+    std = np.maximum(np.sqrt(np.maximum(sq / n - mean**2, 0.0)), STD_FLOOR)
+    m, s = action.mean.copy(), action.std.copy()
+    m[features.POS], s[features.POS] = mean, std
+    return Normalizer(m, s)
+
+
 class ChunkDataset(torch.utils.data.Dataset[dict[str, torch.Tensor]]):
     """(observation, action chunk) samples, one per (episode, step t < T-1, image variant),
     normalised. An episode with robot-line variants gives two samples per step (its images as
     recorded and as deployment draws them); ``robot_line=False`` uses the recorded ones only.
+    ``action_position="relative"``: the chunk's TCP positions are offsets from the step's own
+    (learning.features.relative_positions), normalised by their own statistics (``stats`` then
+    holds them; a checkpoint saves these).
 
     Each item: images (V, 3, H, W) float32 in [0, 1] at ``image_hw``; state (16,), actions
     (chunk, 16), is_pad (chunk,) bool, action_valid (16,) bool. Missing dims are 0 after
@@ -300,13 +326,25 @@ class ChunkDataset(torch.utils.data.Dataset[dict[str, torch.Tensor]]):
         image_hw: tuple[int, int],
         stats: DatasetStats | None = None,
         robot_line: bool = True,
+        action_position: str = "absolute",
     ) -> None:
+        if action_position not in features.ACTION_POSITIONS:
+            raise DatasetError(
+                f"unknown action position {action_position!r}; "
+                f"valid: {', '.join(features.ACTION_POSITIONS)}"
+            )
         self.root = Path(root)
         self.manifest = read_manifest(self.root)
-        self.stats = stats or read_stats(self.root)
         self.chunk_size = chunk_size
         self.image_hw = image_hw
+        self.action_position = action_position
         self.episodes = [load_episode(self.root, e["id"]) for e in self.manifest["episodes"]]
+        if stats is None:
+            stats = read_stats(self.root)
+            if action_position == "relative":
+                rel = relative_position_normalizer(stats.action, self.episodes, chunk_size)
+                stats = DatasetStats(stats.state, rel)
+        self.stats = stats
         self.index = [
             (i, t, variant)
             for i, e in enumerate(self.episodes)
@@ -381,6 +419,8 @@ class ChunkDataset(torch.utils.data.Dataset[dict[str, torch.Tensor]]):
         ep = self.episodes[i]
         imgs = np.stack([self.image(ep, alt_view(v) if variant else v, t) for v in VIEWS])
         actions, is_pad = chunk_at(ep.steps, t, self.chunk_size)
+        if self.action_position == "relative":
+            actions = features.relative_positions(actions, ep.steps[t])
         valid = ep.step_valid
         state = np.where(valid, self.stats.state.normalize(ep.steps[t]), 0.0)
         actions = np.where(valid, self.stats.action.normalize(actions), 0.0)

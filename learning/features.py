@@ -50,6 +50,13 @@ POSE_FRAMES = ("camera", "base")
 #: What the gripper entry of a step vector holds (see the module docstring).
 GRIPPER_FEATURES = ("command", "opening")
 
+#: How the TCP positions of an action chunk are expressed: in the pose frame (``absolute``) or
+#: as offsets from the observed TCP position (``relative``; rotation, joints and gripper stay
+#: absolute). A relative target near the object is a small offset the images show locally
+#: (gripper line end next to the object), which a convolutional backbone reads the same way
+#: anywhere in the image; an absolute one must be read off the object's place in the image.
+ACTION_POSITIONS = ("absolute", "relative")
+
 #: Which dims a step has, by whether joint angles were recorded.
 VALID_WITH_JOINTS = np.ones(DIM, dtype=bool)
 VALID_POSE_ONLY = np.array([False] * 6 + [True] * 10)
@@ -99,3 +106,17 @@ def pose_from_vector(v: FloatArray) -> FloatArray:
     T[:3, :3] = rotation_from_6d(v[ROT])
     T[:3, 3] = v[POS]
     return T
+
+
+def relative_positions(chunk: FloatArray, state: FloatArray) -> FloatArray:
+    """Action chunk (h, DIM) with its TCP positions made offsets from the state's (DIM,)."""
+    out = np.array(chunk, dtype=np.float64)
+    out[:, POS] -= np.asarray(state, np.float64)[POS]
+    return out
+
+
+def absolute_positions(chunk: FloatArray, state: FloatArray) -> FloatArray:
+    """Inverse of ``relative_positions``: offsets from the state's TCP position -> positions."""
+    out = np.array(chunk, dtype=np.float64)
+    out[:, POS] += np.asarray(state, np.float64)[POS]
+    return out

@@ -109,7 +109,7 @@ def train(opts: TrainOptions, progress: Progress | None = None) -> dict[str, Any
         c = saved.replace(steps=c.steps)
     elif (out / STATE_FILE).exists():
         raise FileExistsError(f"{out} already holds a run; pass --resume or choose another --out")
-    data = ChunkDataset(opts.dataset, c.chunk_size, c.image_hw)
+    data = ChunkDataset(opts.dataset, c.chunk_size, c.image_hw, action_position=c.action_position)
     cam = data.T_base_cam
     info = DataInfo(
         data.stats,

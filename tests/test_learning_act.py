@@ -144,3 +144,49 @@ def test_pretrained_weights_load_from_a_torchvision_layout_file(tmp_path) -> Non
     torch.save(state, path)
     with pytest.raises(ValueError, match="missing"):
         load_pretrained(ResNet18(64, "frozen_bn"), path)
+
+
+def test_view_embedding_tells_the_views_apart_and_old_configs_have_none() -> None:
+    c = TINY.replace(view_embedding=True, keypoints=0)
+    model = ACT(c).eval()
+    _, pos = model.image_tokens(batch(c)["images"])
+    plain = ACT(c.replace(view_embedding=False)).eval()
+    _, pos0 = plain.image_tokens(batch(c)["images"])
+    h = w = 64 // c.backbone_stride
+    p, p0 = pos.view(h, 2, w, -1), pos0.view(h, 2, w, -1)
+    assert torch.equal(p0[:, 0], p0[:, 1])  # the paper's encoding: same cell, same position
+    assert not torch.allclose(p[:, 0], p[:, 1])
+    assert torch.allclose(p[:, 0] - p0[:, 0], model.view_embed.weight[0].expand_as(p[:, 0]))
+    new_fields = ("view_embedding", "action_position")
+    old = {k: v for k, v in TINY.to_dict().items() if k not in new_fields}
+    restored = ACTConfig.from_dict(old)
+    assert not restored.view_embedding and restored.action_position == "absolute"
+    with pytest.raises(ValueError, match="action_position"):
+        TINY.replace(action_position="delta")
+
+
+def test_soft_argmax_finds_the_peak_and_keypoint_tokens_follow_it() -> None:
+    from learning.act.keypoints import spatial_soft_argmax
+
+    maps = torch.zeros(1, 2, 5, 9)
+    maps[0, 0, 4, 2] = 50.0  # a sharp peak at row 4 (last), column 2
+    xy = spatial_soft_argmax(maps)
+    assert torch.allclose(xy[0, 0], torch.tensor([-1.0 + 2 * 2 / 8, 1.0]), atol=1e-4)
+    assert torch.allclose(xy[0, 1], torch.zeros(2), atol=1e-6)  # flat map: the centre
+    half = torch.zeros(1, 1, 1, 3)
+    half[0, 0, 0, :2] = 30.0  # two equal peaks: half-way between them (sub-cell)
+    assert torch.allclose(spatial_soft_argmax(half)[0, 0, 0], torch.tensor(-0.5), atol=1e-4)
+    # a high temperature flattens the distribution towards the centre
+    hot = spatial_soft_argmax(maps, torch.tensor([5.0, 0.0]))
+    assert hot[0, 0].abs().max() < 0.1
+    c = TINY.replace(keypoints=4)
+    model = ACT(c).eval()
+    b = batch(c)
+    tokens, pos = model.image_tokens(b["images"])
+    h = w = 64 // c.backbone_stride
+    assert tokens.shape[1] == pos.shape[1] == 2 * h * w + 2  # one keypoint token per view
+    moved = b["images"].clone()
+    moved[:, 1] = torch.roll(moved[:, 1], shifts=8, dims=-1)
+    again, _ = model.image_tokens(moved)
+    assert torch.allclose(again[:, -2], tokens[:, -2])  # the first view's token is unchanged
+    assert not torch.allclose(again[:, -1], tokens[:, -1], atol=1e-4)

@@ -199,3 +199,63 @@ def test_deployed_gripper_state_is_the_command_in_force() -> None:
     assert gripper_state(before, "command") == 1.0  # type: ignore[arg-type]
     robot.gripper_command = 0.0
     assert gripper_state(before, "command") == 0.0  # type: ignore[arg-type]
+
+
+def test_relative_position_chunks_and_their_normalisation(tmp_path) -> None:
+    eps = [synthetic_episode(f"e{i}_s0", steps=12, hw=(24, 32), seed=i) for i in range(3)]
+    write_dataset(tmp_path / "ds", eps, 10.0)
+    ab = ChunkDataset(tmp_path / "ds", 5, (24, 32))
+    rel = ChunkDataset(tmp_path / "ds", 5, (24, 32), action_position="relative")
+    # only the position dims' statistics change, to those of steps[t+k] - steps[t], 1 <= k <= 5
+    offsets = np.concatenate(
+        [e.steps[k:, features.POS] - e.steps[:-k, features.POS] for e in eps for k in range(1, 6)]
+    )
+    assert np.allclose(rel.stats.action.mean[features.POS], offsets.mean(0))
+    assert np.allclose(rel.stats.action.std[features.POS], offsets.std(0))
+    keep = np.ones(features.DIM, bool)
+    keep[features.POS] = False
+    assert np.allclose(rel.stats.action.mean[keep], ab.stats.action.mean[keep])
+    assert np.allclose(rel.stats.state.mean, ab.stats.state.mean)
+    k = next(k for k, (i, t, _) in enumerate(rel.index) if i == 1 and t == 9)  # pads at t+3..
+    a = rel.stats.action.denormalize(rel[k]["actions"].numpy())
+    steps = eps[1].steps
+    want = features.relative_positions(
+        np.concatenate([steps[10:], steps[-1:].repeat(3, 0)]), steps[9]
+    )
+    assert np.allclose(a, want, atol=1e-5) and rel[k]["is_pad"].tolist() == [0, 0, 1, 1, 1]
+    assert np.allclose(features.absolute_positions(want, steps[9])[:2], steps[10:], atol=1e-9)
+    with pytest.raises(DatasetError, match="action position"):
+        ChunkDataset(tmp_path / "ds", 5, (24, 32), action_position="delta")
+
+
+def test_deployed_relative_chunk_is_absolute_in_the_policy_frame() -> None:
+    import torch
+
+    from learning.act import ACT, preset
+    from learning.deploy.policy import Observation, PolicyRunner, state_vector
+
+    small = {"hidden_dim": 32, "dim_feedforward": 32, "backbone_width": 8, "dec_layers": 1}
+    c = preset("cpu").replace(image_hw=(32, 32), chunk_size=3, enc_layers=1, **small)
+    c = c.replace(action_position="relative")
+    model = ACT(c)
+    with torch.no_grad():  # predict the (normalised) zero chunk whatever the input
+        model.action_head.weight.zero_()
+        model.action_head.bias.zero_()
+    mean, std = np.linspace(-1, 1, 16), np.full(16, 0.5)
+    stats = DatasetStats(Normalizer(np.zeros(16), np.ones(16)), Normalizer(mean, std))
+    info = DataInfo(stats, 10.0, (24, 32), True, None, None, "base", "command")
+    bundle = SimpleNamespace(model=model, config=c, data=info)
+    runner = PolicyRunner(bundle)  # type: ignore[arg-type]
+    view = View(K, (120, 160), look_at((1.0, 0.8, 0.7), (0.1, 0.0, 0.2)))
+    robot = SimpleNamespace(q=Q_HOME, T_base_tcp=np.eye(4), gripper=1.0, gripper_command=1.0)
+    robot.T_base_tcp[:3, 3] = (0.3, -0.2, 0.4)
+    img = np.zeros((120, 160, 3), np.uint8)
+    obs = Observation(0, img, view, img, view, robot, np.eye(4), DEFAULT_TCP)  # type: ignore[arg-type]
+    chunk = runner.predict(obs)
+    pos = state_vector(robot, None, 1.0)[features.POS]  # type: ignore[arg-type]
+    assert np.allclose(chunk[:, features.POS], pos + mean[features.POS])
+    assert np.allclose(chunk[:, features.ROT], mean[features.ROT])  # the rest stays absolute
+    absolute = SimpleNamespace(model=model, config=c.replace(action_position="absolute"))
+    absolute.data = info
+    got = PolicyRunner(absolute).predict(obs)  # type: ignore[arg-type]
+    assert np.allclose(got[:, features.POS], mean[features.POS])

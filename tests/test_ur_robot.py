@@ -44,7 +44,9 @@ def test_move_j_reaches_the_clipped_target(robot: URRobot, fake: FakeURProcess) 
     wanted = np.array(Q_HOME) + np.array([0.3, 0.1, -0.1, 0.0, 0.0, 0.2])
     sent = robot.move_j(wanted, speed=1.0, acceleration=1.4)
     np.testing.assert_allclose(sent, wanted)
-    np.testing.assert_allclose(robot.read_state().q, wanted, atol=1e-6)
+    np.testing.assert_allclose(fake.q(), wanted, atol=1e-6)
+    # the receive interface's newest packet may be a cycle older than the end of the move
+    assert wait_until(lambda: np.allclose(robot.read_state().q, wanted, atol=1e-6))
     beyond = wanted.copy()
     beyond[2] = 10.0
     sent = robot.move_j(beyond)

@@ -82,6 +82,7 @@ class ResNet18(nn.Module):
         if stride not in (16, 32):
             raise ValueError(f"ResNet18 output stride must be 16 or 32, got {stride}")
         self.out_channels = 8 * width
+        self.stride8_channels = 2 * width
         self.conv1 = nn.Conv2d(3, width, 7, 2, 3, bias=False)
         self.bn1 = make_norm(norm, width)
         self.relu = nn.ReLU(inplace=True)
@@ -101,10 +102,12 @@ class ResNet18(nn.Module):
                 nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
 
     def forward(self, x: Tensor) -> Tensor:
-        x = self.maxpool(self.relu(self.bn1(self.conv1(x))))
-        for name in ("layer1", "layer2", "layer3", "layer4"):
-            x = getattr(self, name)(x)
-        return x
+        return self.features(x)[1]
+
+    def features(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        """(layer2's stride-8 map with 2*width channels, the output map)."""
+        x = self.layer2(self.layer1(self.maxpool(self.relu(self.bn1(self.conv1(x))))))
+        return x, self.layer4(self.layer3(x))
 
 
 def load_pretrained(backbone: ResNet18, path: str | Path) -> None:

@@ -11,6 +11,8 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
+from learning.features import ACTION_POSITIONS
+
 
 class ConfigMismatchError(ValueError):
     """A checkpoint, dataset or model does not match the config it is used with."""
@@ -27,6 +29,13 @@ class ACTConfig:
     backbone_norm: ``frozen_bn`` (the paper; meaningful with pretrained weights) or ``group``
     (GroupNorm, trainable; for training the backbone from scratch). backbone_stride: output
     stride of the feature map, 32 (the paper) or 16 (layer4 dilated; for small images).
+    view_embedding: add a learned embedding per camera view to the image tokens' positions (the
+    paper's sine encoding is the same for a cell of either view, so only the content tells the
+    views apart). keypoints: K > 0 adds one token per view holding K spatial soft-argmax
+    keypoints of the backbone's stride-8 map (learning.act.keypoints); 0 (the paper): none.
+    action_position: ``absolute`` (the paper) or ``relative`` TCP positions in the
+    action chunk (offsets from the observed TCP; learning.features.ACTION_POSITIONS); not an
+    architecture field, but a checkpoint is only read the way it was trained.
     """
 
     state_dim: int = 16
@@ -37,6 +46,9 @@ class ACTConfig:
     backbone_width: int = 64
     backbone_norm: str = "frozen_bn"
     backbone_stride: int = 32
+    view_embedding: bool = False
+    keypoints: int = 0
+    action_position: str = "absolute"
     pretrained_backbone: str | None = None
     hidden_dim: int = 512
     dim_feedforward: int = 3200
@@ -82,6 +94,13 @@ class ACTConfig:
             raise ValueError(
                 f"ACTConfig.backbone_stride must be 16 or 32, got {self.backbone_stride}"
             )
+        if self.keypoints < 0:
+            raise ValueError(f"ACTConfig.keypoints must be >= 0, got {self.keypoints}")
+        if self.action_position not in ACTION_POSITIONS:
+            raise ValueError(
+                f"ACTConfig.action_position must be one of {', '.join(ACTION_POSITIONS)}, "
+                f"got {self.action_position!r}"
+            )
         if self.backbone_norm not in ("frozen_bn", "group"):
             raise ValueError(
                 f"ACTConfig.backbone_norm must be frozen_bn or group, got {self.backbone_norm!r}"
@@ -119,6 +138,8 @@ class ACTConfig:
             "backbone_width",
             "backbone_norm",
             "backbone_stride",
+            "view_embedding",
+            "keypoints",
             "hidden_dim",
             "dim_feedforward",
             "nheads",
@@ -144,6 +165,8 @@ CPU = ACTConfig(
     backbone_width=16,
     backbone_norm="group",
     backbone_stride=16,
+    view_embedding=True,
+    keypoints=32,
     hidden_dim=128,
     dim_feedforward=512,
     nheads=4,

@@ -17,6 +17,7 @@ from torch import Tensor, nn
 
 from learning.act.backbone import IMAGENET_MEAN, IMAGENET_STD, ResNet18, load_pretrained
 from learning.act.config import ACTConfig
+from learning.act.keypoints import KeypointHead
 from learning.act.position import sine_position_1d, sine_position_2d
 from learning.act.transformer import Decoder, Encoder
 
@@ -65,6 +66,11 @@ class ACT(nn.Module):
         self.state_proj = nn.Linear(c.state_dim, d)
         self.latent_out_proj = nn.Linear(c.latent_dim, d)
         self.extra_pos = nn.Embedding(2, d)  # latent token, state token
+        self.view_embed = nn.Embedding(c.n_views, d) if c.view_embedding else None
+        self.keypoint_head: KeypointHead | None = None
+        if c.keypoints:
+            self.keypoint_head = KeypointHead(self.backbone.stride8_channels, c.keypoints, d)
+            self.keypoint_pos = nn.Embedding(c.n_views, d)
         self.action_head = nn.Linear(d, c.action_dim)
         # CVAE encoder over [CLS, state, action chunk] -> (mu, logvar)
         self.cvae_encoder = Encoder(c.enc_layers, *args)
@@ -107,14 +113,23 @@ class ACT(nn.Module):
         return mu, logvar
 
     def image_tokens(self, images: Tensor) -> tuple[Tensor, Tensor]:
-        """Backbone features of every view, side by side: tokens (B, N, D), positions (1, N, D)."""
+        """Backbone features of every view, side by side: tokens (B, N, D), positions (1, N, D);
+        with keypoints, one keypoint token per view follows the feature cells."""
         b, v = images.shape[:2]
         x = (images.flatten(0, 1) - self.img_mean) / self.img_std
-        f = self.input_proj(self.backbone(x))  # (B*V, D, h, w)
+        fine, coarse = self.backbone.features(x)
+        f = self.input_proj(coarse)  # (B*V, D, h, w)
         _, d, h, w = f.shape
         f = f.view(b, v, d, h, w).permute(0, 3, 1, 4, 2).reshape(b, h * v * w, d)
         pos = sine_position_2d(h, w, d).to(f)  # views concatenated along the width, as in ACT
-        pos = pos[:, :, None, :].expand(d, h, v, w).permute(1, 2, 3, 0).reshape(1, h * v * w, d)
+        pos = pos[:, :, None, :].expand(d, h, v, w).permute(1, 2, 3, 0)  # (h, v, w, d)
+        if self.view_embed is not None:
+            pos = pos + self.view_embed.weight[None, :, None, :]
+        pos = pos.reshape(1, h * v * w, d)
+        if self.keypoint_head is not None:
+            kp = self.keypoint_head(fine).view(b, v, d)
+            f = torch.cat([f, kp], 1)
+            pos = torch.cat([pos, self.keypoint_pos.weight[None]], 1)
         return f, pos
 
     def forward(

@@ -110,16 +110,20 @@ class PolicyRunner:
     @torch.no_grad()
     def predict(self, obs: Observation) -> FloatArray:
         """Action chunk (h, 16) [rad, m, -, opening] for the observation; its TCP poses in the
-        policy's pose frame (``bundle.data.pose_frame``; see learning.deploy.targets)."""
+        policy's pose frame (``bundle.data.pose_frame``; see learning.deploy.targets), positions
+        absolute whatever the policy predicts (``config.action_position``)."""
         stats = self.bundle.data.stats
         frame = T_base_frame(obs, self.bundle.data.pose_frame)
         grip = gripper_state(obs, self.bundle.data.gripper_feature)
-        state = stats.state.normalize(state_vector(obs.robot, frame, grip))
+        vec = state_vector(obs.robot, frame, grip)
+        state = stats.state.normalize(vec)
         images = self.processed_images(obs)
         im = torch.from_numpy(images).permute(0, 3, 1, 2).float().div_(255.0)[None]
         st = torch.from_numpy(state).float()[None]
         pred = self.model(im.to(self.device), st.to(self.device))[0][0].cpu().numpy()
         chunk = stats.action.denormalize(pred)
+        if self.bundle.config.action_position == "relative":
+            chunk = features.absolute_positions(chunk, vec)
         if not np.all(np.isfinite(chunk)):
             raise ObservationError("the policy produced NaN or inf actions")
         return chunk
