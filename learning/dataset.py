@@ -33,7 +33,7 @@ import torch
 from numpy.typing import NDArray
 
 from learning import features
-from learning.normalization import STD_FLOOR, DatasetStats, Normalizer
+from learning.normalization import DatasetStats, Normalizer
 
 VERSION = 1
 VIEWS = ("ego", "ext")
@@ -289,20 +289,16 @@ def relative_position_normalizer(
     """``action`` with its TCP position dims refitted to the offsets a relative chunk holds:
     steps[t+k] - steps[t] for every step t and 1 <= k <= chunk_size inside the episode (padding
     is masked out of the loss, so it does not count)."""
-    total, sq, n = np.zeros(3), np.zeros(3), 0
-    for e in episodes:
-        p = np.asarray(e.steps[:, features.POS], np.float64)
-        for k in range(1, min(chunk_size, len(p) - 1) + 1):
-            d = p[k:] - p[:-k]
-            total += d.sum(0)
-            sq += (d**2).sum(0)
-            n += len(d)
-    if n == 0:
+    offsets = [
+        p[k:] - p[:-k]
+        for p in (np.asarray(e.steps[:, features.POS], np.float64) for e in episodes)
+        for k in range(1, min(chunk_size, len(p) - 1) + 1)
+    ]
+    if not offsets:
         raise DatasetError("relative positions: no episode has two steps")
-    mean = total / n
-    std = np.maximum(np.sqrt(np.maximum(sq / n - mean**2, 0.0)), STD_FLOOR)
+    fitted = Normalizer.fit(offsets)
     m, s = action.mean.copy(), action.std.copy()
-    m[features.POS], s[features.POS] = mean, std
+    m[features.POS], s[features.POS] = fitted.mean, fitted.std
     return Normalizer(m, s)
 
 
