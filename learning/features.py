@@ -55,6 +55,8 @@ GRIPPER_FEATURES = ("command", "opening")
 #: absolute). A relative target near the object is a small offset the images show locally
 #: (gripper line end next to the object), which a convolutional backbone reads the same way
 #: anywhere in the image; an absolute one must be read off the object's place in the image.
+#: Measured on the mock pick-place task it did worse closed loop (docs/learning.md), so the
+#: presets use ``absolute``.
 ACTION_POSITIONS = ("absolute", "relative")
 
 #: Which dims a step has, by whether joint angles were recorded.

@@ -157,10 +157,11 @@ def test_view_embedding_tells_the_views_apart_and_old_configs_have_none() -> Non
     assert torch.equal(p0[:, 0], p0[:, 1])  # the paper's encoding: same cell, same position
     assert not torch.allclose(p[:, 0], p[:, 1])
     assert torch.allclose(p[:, 0] - p0[:, 0], model.view_embed.weight[0].expand_as(p[:, 0]))
-    new_fields = ("view_embedding", "action_position")
+    new_fields = ("view_embedding", "keypoints", "action_position")
     old = {k: v for k, v in TINY.to_dict().items() if k not in new_fields}
     restored = ACTConfig.from_dict(old)
     assert not restored.view_embedding and restored.action_position == "absolute"
+    assert restored.keypoints == 0 and ACT(restored).keypoint_head is None
     with pytest.raises(ValueError, match="action_position"):
         TINY.replace(action_position="delta")
 
