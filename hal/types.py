@@ -144,3 +144,42 @@ class RobotState:
     @property
     def protective_stop(self) -> bool:
         return self.safety_mode is not SafetyMode.NORMAL
+
+
+class FeedbackState(enum.StrEnum):
+    """What the headset draws: the robot tracking the hand, red (infeasible), waiting for the hand
+    to come back to the held pose, or the console's data gone stale."""
+
+    TRACKING = "tracking"
+    INFEASIBLE = "infeasible"
+    AWAITING_REALIGN = "awaiting_realign"
+    STALE = "stale"
+
+
+class RecordingState(enum.StrEnum):
+    IDLE = "idle"
+    RECORDING = "recording"
+    PAUSED = "paused"
+
+
+@dataclass(frozen=True, slots=True)
+class Feedback:
+    """Console → headset answer to a sample (docs/protocol.md "feedback").
+
+    q: the virtual UR3e's 6 joint angles [rad] or None (draw nothing new); reason: why infeasible
+    (a FeasibilityReason value) or None; solution_index: IK solution shown, 0-based, of
+    n_solutions; T_track_base: robot base pose in the headset's ``track`` frame [m];
+    held_T_track_tcp: TCP pose the robot holds while the hand must come back to it, in ``track``
+    [m]; gripper: opening in [0, 1] (1 = open); text: status line for the overlay (<= 256 chars).
+    """
+
+    state: FeedbackState = FeedbackState.TRACKING
+    q: FloatArray | None = None
+    reason: str | None = None
+    solution_index: int | None = None
+    n_solutions: int | None = None
+    recording: RecordingState = RecordingState.IDLE
+    T_track_base: FloatArray | None = None
+    held_T_track_tcp: FloatArray | None = None
+    gripper: float | None = None
+    text: str | None = None
