@@ -169,7 +169,7 @@ class Feedback:
     q: the virtual UR3e's 6 joint angles [rad] or None (draw nothing new); reason: why infeasible
     (a FeasibilityReason value) or None; solution_index: IK solution shown, 0-based, of
     n_solutions; T_track_base: robot base pose in the headset's ``track`` frame [m];
-    held_T_track_tcp: TCP pose the robot holds while the hand must come back to it, in ``track``
+    T_track_tcp_held: TCP pose the robot holds while the hand must come back to it, in ``track``
     [m]; gripper: opening in [0, 1] (1 = open); text: status line for the overlay (<= 256 chars).
     """
 
@@ -180,6 +180,18 @@ class Feedback:
     n_solutions: int | None = None
     recording: RecordingState = RecordingState.IDLE
     T_track_base: FloatArray | None = None
-    held_T_track_tcp: FloatArray | None = None
+    T_track_tcp_held: FloatArray | None = None
     gripper: float | None = None
     text: str | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class LinkStatus:
+    """What any headset link can say about itself: a headset attached (connected), no sample for
+    longer than the stale threshold (stale), samples accepted over the last second [Hz] and the
+    sample → feedback round trip [s] (None where the link does not measure them)."""
+
+    connected: bool
+    stale: bool
+    rate_hz: float | None = None
+    rtt_s: float | None = None
