@@ -1,0 +1,220 @@
+"""Slow approaches through the deployment gate (issue 14): the mock world's rendered depth, the real
+EnvironmentUpdater and the real gate, commands interpolated in Cartesian space through IK at
+25 Hz and the cloud rebuilt every 5 ticks, as the control loop does.
+
+The dangerous case is the slow one: an approach of a few millimetres per cloud rebuild must not be
+cut out of the cloud with the robot's own body. Every descent into the table or onto a box must be
+refused before the commanded fingers are 1 cm deep; a grasp of the mock block and a normal
+trajectory through free space must not be refused at all.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from core.environment import capsules_in_base
+from core.ik import ik_solutions
+from core.robot import DEFAULT_TCP, GRIPPER, LINK_CAPSULES
+from core.safety import SafetyConfig, SafetyDecision, SafetyGate, SafetyReason
+from hal.mock.camera import MockCamera
+from hal.mock.robot import MockRobot
+from hal.mock.scene import Clutter
+from hal.mock.world import MockWorld
+from hal.mock.world_config import WorldConfig
+from hal.types import RgbdFrame
+from learning.deploy.policy import Observation
+from learning.deploy.session import EnvironmentUpdater, make_gate
+from learning.processing.views import view_from_intrinsics
+
+DT = 0.04  # 25 Hz
+EVERY = 5  # cloud rebuilt every 5 ticks (make_loop's default)
+SPEEDS = (0.01, 0.02, 0.05, 0.10)  # [m/s]
+#: Capsules that lead a downward approach with the tool pointing down.
+TOOL = [i for i, c in enumerate(LINK_CAPSULES) if c.name in ("gripper", "finger_left",
+                                                               "finger_right")]  # fmt: skip
+#: Tool pointing straight down in the base frame (the base stands level on the table).
+R_DOWN = np.diag([1.0, -1.0, -1.0])
+#: Lowest point of the fingers below the TCP [m].
+TIP_BELOW_TCP = GRIPPER.body_length + GRIPPER.finger_length - GRIPPER.tcp_depth
+
+
+@dataclass
+class Rig:
+    world: MockWorld
+    robot: MockRobot
+    camera: MockCamera
+    gate: SafetyGate
+    updater: EnvironmentUpdater
+    tick: int = 0
+    frame: RgbdFrame | None = None
+
+    def to_base(self, p_world: tuple[float, float, float]) -> np.ndarray:
+        T = np.linalg.inv(self.world.T_world_base)
+        return T[:3, :3] @ np.asarray(p_world, float) + T[:3, 3]
+
+    def observe(self) -> Observation:
+        """What HalSource reads: robot state and the newest depth frame (only on the ticks the
+        updater rebuilds its cloud, to spare renders; the updater skips the others)."""
+        state = self.robot.read_state()
+        if self.tick % EVERY == 0 or self.frame is None:
+            self.frame = self.camera.read_latest(1.0)
+            depth = self.frame.depth * self.frame.depth_scale
+        else:
+            depth = None
+        f = self.frame
+        view = view_from_intrinsics(f.intrinsics, self.world.T_world_cam)
+        return Observation(state.t_ns, f.color, view, f.color, view, state,
+                           self.world.T_world_base, DEFAULT_TCP, depth)  # fmt: skip
+
+    def place(self, T_base_tcp: np.ndarray) -> np.ndarray:
+        """Put the arm at rest at a TCP pose (test set-up, no motion)."""
+        q = ik_near(T_base_tcp, np.array([np.pi, -1.9, 1.9, -1.57, -1.57, 0.0]))
+        sim = self.world.robot_sim
+        sim.q, sim.q_target, sim.qd = q.copy(), q.copy(), np.zeros(6)
+        return q
+
+
+def ik_near(T_base_tcp: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
+    sols = ik_solutions(T_base_tcp, DEFAULT_TCP, q_ref=q_ref)
+    assert len(sols), f"unreachable TCP {T_base_tcp[:3, 3]}"
+    return np.asarray(sols[int(np.argmin(np.abs(sols - q_ref).max(axis=1)))])
+
+
+def pose(p: np.ndarray, yaw: float = 0.0) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    T = np.eye(4)
+    T[:3, :3] = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ R_DOWN
+    T[:3, 3] = p
+    return T
+
+
+def make_rig(box: tuple[float, float, float] | None = None, seed: int = 5) -> Rig:
+    world = MockWorld(WorldConfig(task="pickplace", seed=seed, mode="robot"))
+    if box is not None:  # a box on the table, replacing the random clutter
+        T = np.eye(4)
+        T[:2, 3] = box[:2]
+        world.clutter = [Clutter(T, (0.08, 0.08, box[2]), (150, 60, 60))]
+    robot, camera = MockRobot(world=world), MockCamera(world=world)
+    robot.connect()
+    camera.connect()
+    gate = make_gate(SafetyConfig(dt=DT))
+    return Rig(world, robot, camera, gate, EnvironmentUpdater(gate, EVERY))
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """refusal: the first refused command (None: all passed); q: the last command checked."""
+
+    refusal: SafetyDecision | None
+    q: np.ndarray
+    ticks: int
+
+
+def follow(rig: Rig, path: list[np.ndarray], grip_at: dict[int, float] | None = None) -> Outcome:
+    """Drive the arm along TCP poses (one per 25 Hz tick), each through IK (nearest the previous
+    command) and the gate; a gripper command in ``grip_at`` (tick -> opening) is sent at its tick.
+    Stops at the first refusal or protective stop, as the control loop does."""
+    q = rig.robot.read_state().q
+    for k, T in enumerate(path):
+        obs = rig.observe()
+        if obs.robot.protective_stop:
+            return Outcome(None, q, k)
+        rig.updater(obs)
+        q = ik_near(T, q)
+        d = rig.gate.check(q, obs.robot.q, obs.t_ns)
+        if not d.ok:
+            return Outcome(d, q, k)
+        rig.robot.servo_j(q)
+        if grip_at and k in grip_at:
+            rig.robot.set_gripper(grip_at[k])
+        rig.world.step(DT)
+        rig.tick += 1
+    return Outcome(None, q, len(path))
+
+
+def descent(start: np.ndarray, depth_m: float, speed: float) -> list[np.ndarray]:
+    """TCP poses descending straight down from ``start`` by ``depth_m`` at ``speed`` [m/s]."""
+    n = int(np.ceil(depth_m / (speed * DT)))
+    return [pose(start - np.array([0.0, 0.0, speed * DT * (k + 1)])) for k in range(n)]
+
+
+def tool_bottom(q: np.ndarray) -> float:
+    """Lowest point [m, base z] of the gripper body and fingers at q."""
+    p0, p1, r = capsules_in_base(q)
+    return float(np.min(np.minimum(p0[TOOL, 2], p1[TOOL, 2]) - r[TOOL]))
+
+
+def approach(surface_z_world: float, xy_world: tuple[float, float], speed: float,
+             box: bool) -> tuple[Outcome, float]:  # fmt: skip
+    """A descent at ``speed`` from 4 cm above the surface to 2 cm into it; returns the outcome
+    and the penetration [m] of the command that was refused (or of the last one)."""
+    rig = make_rig((*xy_world, surface_z_world) if box else None)
+    top = rig.to_base((*xy_world, surface_z_world))
+    start = top + np.array([0.0, 0.0, 0.04 + TIP_BELOW_TCP])
+    rig.place(pose(start))
+    out = follow(rig, descent(start, 0.06, speed))
+    return out, float(top[2] - tool_bottom(out.q))
+
+
+@pytest.mark.parametrize("speed", SPEEDS)
+def test_slow_descent_into_the_table_is_refused_before_1_cm(speed: float) -> None:
+    out, pen = approach(0.0, (-0.10, -0.06), speed, box=False)
+    assert out.refusal is not None, f"{speed * 100:.0f} cm/s: {pen * 1000:.0f} mm into the table"
+    assert out.refusal.reason in (SafetyReason.TABLE, SafetyReason.ENVIRONMENT_COLLISION)
+    assert pen < 0.01, f"{speed * 100:.0f} cm/s: refused only {pen * 1000:.1f} mm deep"
+    assert out.refusal.detail
+
+
+@pytest.mark.parametrize("speed", SPEEDS)
+def test_slow_descent_onto_a_box_is_refused_before_1_cm(speed: float) -> None:
+    out, pen = approach(0.07, (-0.12, 0.0), speed, box=True)
+    assert out.refusal is not None, f"{speed * 100:.0f} cm/s: {pen * 1000:.0f} mm into the box"
+    assert out.refusal.reason is SafetyReason.ENVIRONMENT_COLLISION, out.refusal
+    assert pen < 0.01, f"{speed * 100:.0f} cm/s: refused only {pen * 1000:.1f} mm deep"
+
+
+def line(a: np.ndarray, b: np.ndarray, speed: float, yaw: float,
+         yaw_end: float | None = None) -> list[np.ndarray]:  # fmt: skip
+    """TCP poses from a to b (base frame) at ``speed`` [m/s], the yaw turning to ``yaw_end``."""
+    n = max(1, int(np.ceil(np.linalg.norm(b - a) / (speed * DT))))
+    y1 = yaw if yaw_end is None else yaw_end
+    return [pose(a + (b - a) * s, yaw + (y1 - yaw) * s) for s in (np.arange(n) + 1.0) / n]
+
+
+def test_grasping_and_carrying_the_block_is_not_refused() -> None:
+    rig = make_rig()
+    T_block = rig.world.object_pose("block")
+    T_base_block = np.linalg.inv(rig.world.T_world_base) @ T_block
+    yaw_base = float(np.arctan2(T_base_block[1, 0], T_base_block[0, 0]))
+    grasp = rig.to_base((*T_block[:2, 3], 0.65 * 0.11))
+    above = grasp + np.array([0.0, 0.0, 0.10])
+    rig.place(pose(above, yaw_base))
+    hold = [pose(grasp, yaw_base)] * 30  # the gripper closes while the arm holds still
+    path = line(above, grasp, 0.05, yaw_base) + hold
+    close_at = len(path) - len(hold)
+    lifted = grasp + np.array([0.0, 0.0, 0.10])
+    aside = lifted + rig.to_base((0.0, -0.12, 0.0)) - rig.to_base((0.0, 0.0, 0.0))
+    down = aside - np.array([0.0, 0.0, 0.10])
+    path += line(grasp, lifted, 0.05, yaw_base) + line(lifted, aside, 0.10, yaw_base)
+    path += line(aside, down, 0.03, yaw_base)
+    out = follow(rig, path, {close_at: 0.0})
+    assert out.refusal is None, f"refused at tick {out.ticks}/{len(path)}: {out.refusal}"
+    assert out.ticks == len(path)
+    state = rig.robot.read_state()
+    assert state.gripper_object == "block"  # it was really held all the way
+    assert not state.protective_stop
+
+
+def test_a_normal_trajectory_through_free_space_is_never_refused() -> None:
+    rig = make_rig()
+    a = rig.to_base((-0.05, -0.20, 0.20))
+    b = rig.to_base((-0.15, 0.05, 0.12))
+    c = rig.to_base((0.0, 0.10, 0.25))
+    rig.place(pose(a))
+    path = line(a, b, 0.10, 0.0) + line(b, c, 0.15, 0.0, 0.6) + line(c, a, 0.05, 0.6, 0.0)
+    out = follow(rig, path)
+    assert out.refusal is None, f"refused at tick {out.ticks}/{len(path)}: {out.refusal}"
+    assert out.ticks == len(path)
