@@ -13,6 +13,7 @@ from collections.abc import Callable
 from typing import IO, Any
 
 from sessions.episode import Calibration, EpisodeMeta, new_episode_id
+from sessions.errors import DiskFullError
 from sessions.recorder import EventCallback, Recorder, RecorderConfig, RecordSample
 from sessions.store import EpisodeRecord, EpisodeStore
 
@@ -69,4 +70,6 @@ class EpisodeCapture:
     def stop(self, t_ns: int, end_reason: str = "stopped") -> EpisodeRecord:
         summary = self.recorder.stop(t_ns, end_reason)
         self.record = self.store.finish(self.id, summary)
+        if isinstance(self.recorder.error, DiskFullError):  # saved and indexed: now say so
+            raise self.recorder.error
         return self.record

@@ -1,9 +1,11 @@
 """One episode file: writing it (small zstd chunks, flushed to the OS often) and reading it back.
 
-A writer killed at any moment loses only the chunk it holds in memory: chunks close every
-``chunk_seconds`` of recording time or wall time, whichever comes first, and each closed chunk is
-handed to the OS (and fsynced when ``fsync``). While a file is being written its descriptor holds an
-exclusive ``flock``; recovery touches only files nobody holds (the lock dies with the process).
+A writer killed at any moment loses only the chunk it holds in memory: a chunk closes when it spans
+``chunk_seconds`` of recording time or its oldest message is ``chunk_seconds`` old in wall time,
+whichever comes first (the recorder's writer thread also checks the latter while idle, see
+``flush_due_in_s``), and each closed chunk is handed to the OS (and fsynced when ``fsync``).
+While a file is being written its descriptor holds an exclusive ``flock``; recovery touches only
+files nobody holds (the lock dies with the process).
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from sessions.errors import EpisodeFileError
 
 MAGIC = b"\x89MCAP0\r\n"
 SUFFIX = ".mcap"
+STARTING = ".new"  # <id>.mcap.new: an episode file before it holds its header (see EpisodeWriter)
 
 
 class EpisodeWriter:
@@ -50,20 +53,33 @@ class EpisodeWriter:
         self.path = Path(path)
         self._chunk_ns = int(chunk_seconds * 1e9)
         self._fsync = fsync
-        self._file = (opener or _open_exclusive)(self.path)
-        fcntl.flock(self._file.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        self._writer = Writer(self._file, chunk_size=chunk_bytes, compression=CompressionType.ZSTD)
-        self._writer.start(profile="", library=f"{meta.software} (sessions.mcapfile)")
-        self._writer.add_metadata(schema.META_EPISODE, {"json": meta.to_json()})
-        self._writer.add_metadata(schema.META_CALIBRATION, {"json": calibration.to_json()})
-        self._channels: dict[str, int] = {}
-        self._schemas: dict[str, int] = {}
-        self._chunk_log_start: int | None = None
-        self._chunk_wall_start = time.monotonic_ns()
-        self._seq: dict[int, int] = {}
-        self.bytes_flushed = 0
-        self.closed = False
-        self.flush()
+        # the file gets its name only once it is locked and holds its header: an episode file
+        # is never empty, and a start killed half-way leaves only an unlocked ``.new`` stub
+        starting = self.path.with_name(self.path.name + STARTING)
+        self._file = (opener or _open_exclusive)(starting)
+        try:
+            fcntl.flock(self._file.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+            self._writer = Writer(self._file, chunk_size=chunk_bytes,
+                                  compression=CompressionType.ZSTD)  # fmt: skip
+            self._writer.start(profile="", library=f"{meta.software} (sessions.mcapfile)")
+            self._writer.add_metadata(schema.META_EPISODE, {"json": meta.to_json()})
+            self._writer.add_metadata(schema.META_CALIBRATION, {"json": calibration.to_json()})
+            self._channels: dict[str, int] = {}
+            self._schemas: dict[str, int] = {}
+            self._chunk_log_start: int | None = None
+            self._oldest_wall_ns: int | None = None
+            self._seq: dict[int, int] = {}
+            self.bytes_flushed = 0
+            self.closed = False
+            self.flush()
+            if self.path.exists():
+                raise FileExistsError(f"{self.path} already exists; not overwriting it")
+            os.rename(starting, self.path)
+        except BaseException:  # the file was ours and holds nothing yet: leave no stub behind
+            with contextlib.suppress(OSError):
+                self._file.close()
+            starting.unlink(missing_ok=True)
+            raise
 
     def _channel(self, topic: str) -> int:
         cid = self._channels.get(topic)
@@ -97,10 +113,18 @@ class EpisodeWriter:
         self._writer.add_message(cid, int(log_time_ns), data, int(publish_time_ns), seq)
         if self._chunk_log_start is None:
             self._chunk_log_start = int(log_time_ns)
+            self._oldest_wall_ns = time.monotonic_ns()
         due_log = log_time_ns - self._chunk_log_start >= self._chunk_ns
-        due_wall = time.monotonic_ns() - self._chunk_wall_start >= self._chunk_ns
-        if due_log or due_wall:
+        if due_log or self.flush_due_in_s() == 0.0:
             self.flush()
+
+    def flush_due_in_s(self) -> float | None:
+        """Seconds until the chunk in progress must close (its oldest message is then
+        ``chunk_seconds`` old in wall time); 0.0 when overdue, None when it holds nothing."""
+        if self._oldest_wall_ns is None:
+            return None
+        left_ns = self._oldest_wall_ns + self._chunk_ns - time.monotonic_ns()
+        return max(0.0, left_ns / 1e9)
 
     def flush(self) -> None:
         """Close the chunk in progress and hand everything to the OS (fsync when configured)."""
@@ -108,7 +132,7 @@ class EpisodeWriter:
         if self._fsync:
             os.fsync(self._file.fileno())
         self._chunk_log_start = None
-        self._chunk_wall_start = time.monotonic_ns()
+        self._oldest_wall_ns = None
         self.bytes_flushed = self._file.tell()
 
     def finish(self, summary: Summary) -> None:
@@ -125,12 +149,19 @@ class EpisodeWriter:
         finally:
             self.abort()
 
-    def abort(self) -> None:
-        """Close without a footer (the file is then recovered like a crashed one)."""
+    def abort(self, keep_flushed_only: bool = False) -> None:
+        """Close without a footer (the file is then recovered like a crashed one).
+
+        keep_flushed_only: cut the file back to the end of its last complete flush (after a full
+        disk: the partly written chunk is unreadable anyway, and its bytes free space for the
+        index and the recovery)."""
         if not self.closed:
             self.closed = True
             with contextlib.suppress(OSError):
                 self._file.close()
+            if keep_flushed_only:
+                with contextlib.suppress(OSError):
+                    os.truncate(self.path, self.bytes_flushed)
 
 
 def _open_exclusive(path: Path) -> IO[bytes]:

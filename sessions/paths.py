@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 from pathlib import Path
 
 import platformdirs
@@ -39,3 +40,8 @@ def runs_dir(root: Path) -> Path:
 
 def index_path(root: Path) -> Path:
     return root / "index.sqlite"
+
+
+def free_bytes(folder: Path) -> int:
+    """Free space on the filesystem holding ``folder`` [bytes]."""
+    return shutil.disk_usage(folder).free

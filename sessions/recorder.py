@@ -6,13 +6,20 @@ stream's message is written only when it is newer than the one already written, 
 writes an ``/armimic/sample`` message naming the timestamps it refers to. When the queue is full
 the sample is dropped and counted (events — pauses, feasibility, controller — are never dropped).
 A write error (full disk, I/O error) stops the recording with a clear message; the chunks already
-on disk are kept and the file is recovered.
+on disk are kept and the file is recovered. A full disk raises ``DiskFullError`` (typed, with the
+samples kept and the free space), and so does starting an episode with less than
+``RecorderConfig.min_free_mb`` free.
+
+Crash loss: the writer thread closes a chunk once its oldest message is ``chunk_seconds`` old,
+also while no new sample arrives, so a SIGKILL loses at most that much written data plus the
+samples still queued (at most ``max_pending``); docs/recording.md gives the measured figure.
 """
 
 from __future__ import annotations
 
 import collections
 import contextlib
+import os
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -25,8 +32,9 @@ import numpy as np
 from hal.types import EgocentricImage, FloatArray, RgbdFrame
 from sessions import schema
 from sessions.episode import Calibration, EpisodeMeta, Summary, SummaryBuilder
-from sessions.errors import RecordingError
+from sessions.errors import DiskFullError, RecordingError, is_disk_full
 from sessions.mcapfile import EpisodeWriter
+from sessions.paths import free_bytes
 
 
 @dataclass(frozen=True, slots=True)
@@ -80,18 +88,28 @@ class RecordSample:
     gripper: GripperSample | None = None
 
 
+MIN_FREE_ENV = "ARMIMIC_MIN_FREE_MB"
+DEFAULT_MIN_FREE_MB = 500.0
+# When set, every sample the recorder accepts appends "<episode id> <t_ns>" to this file with one
+# unbuffered write (it survives a SIGKILL): what bench/crash_campaign.py measures the loss against.
+SUBMIT_LOG_ENV = "ARMIMIC_RECORDER_SUBMIT_LOG"
+
+
 @dataclass(frozen=True)
 class RecorderConfig:
     """max_pending: samples queued before new ones are dropped; chunk_seconds: the most recording
     a crash may lose [s]; jpeg_quality: external colour JPEG quality (0-100); block_when_full:
     wait for room instead of dropping — only for simulated time (a mock world stepped as fast as
-    possible), where no real-time loop can be stalled."""
+    possible), where no real-time loop can be stalled; min_free_mb: free space an episode needs
+    on the recordings' filesystem to start [MiB] (default $ARMIMIC_MIN_FREE_MB, else 500)."""
 
     max_pending: int = 16
     chunk_seconds: float = 0.5
     jpeg_quality: int = 90
     fsync: bool = True
     block_when_full: bool = False
+    min_free_mb: float = field(
+        default_factory=lambda: float(os.environ.get(MIN_FREE_ENV, DEFAULT_MIN_FREE_MB)))
 
     def __post_init__(self) -> None:
         if self.max_pending < 1:
@@ -100,6 +118,8 @@ class RecorderConfig:
             raise ValueError(f"chunk_seconds must be in (0, 5], got {self.chunk_seconds}")
         if not (0 <= self.jpeg_quality <= 100):
             raise ValueError(f"jpeg_quality must be in [0, 100], got {self.jpeg_quality}")
+        if not self.min_free_mb >= 0.0:
+            raise ValueError(f"min_free_mb must be >= 0, got {self.min_free_mb}")
 
 
 EventCallback = Callable[[str, dict[str, Any]], None]
@@ -133,8 +153,25 @@ class Recorder:
         self.calibration = calibration
         self.config = config or RecorderConfig()
         self._on_event = on_event
-        self._writer = EpisodeWriter(self.path, meta, calibration, self.config.chunk_seconds,
-                                     fsync=self.config.fsync, opener=opener)  # fmt: skip
+        free = free_bytes(self.path.parent)
+        if free < self.config.min_free_mb * 2**20:
+            raise DiskFullError(self.path, 0, free, detail=(
+                f"not starting episode {meta.id}: {free / 2**20:.1f} MB free on "
+                f"{self.path.parent}, below the minimum of {self.config.min_free_mb:.0f} MB "
+                f"(RecorderConfig.min_free_mb, ${MIN_FREE_ENV})"))  # fmt: skip
+        try:
+            self._writer = EpisodeWriter(self.path, meta, calibration, self.config.chunk_seconds,
+                                         fsync=self.config.fsync, opener=opener)  # fmt: skip
+        except OSError as exc:
+            if is_disk_full(exc):
+                raise DiskFullError(self.path, 0, free_bytes(self.path.parent), detail=(
+                    f"cannot start episode {meta.id}: {exc}")) from exc  # fmt: skip
+            raise
+        log = os.environ.get(SUBMIT_LOG_ENV)
+        self._submit_log = (os.open(log, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+                            if log else None)  # fmt: skip
+        self._flushed_at = self._writer.bytes_flushed
+        self.samples_kept = 0
         self._builder = SummaryBuilder()
         self._items: collections.deque[tuple[str, Any]] = collections.deque()
         self._pending_samples = 0
@@ -187,7 +224,14 @@ class Recorder:
             self.submitted += 1
             self._items.append(("sample", sample))
             self._cv.notify_all()
-            return True
+        if self._submit_log is not None:
+            os.write(self._submit_log, f"{self.meta.id} {sample.t_ns}\n".encode())
+        return True
+
+    def count_drops(self, n: int) -> None:
+        """Count ``n`` grid steps the live loop could not fill as drops (the row's ``drops``)."""
+        with self._cv:
+            self.drops += n
 
     def event(self, topic: str, t_ns: int, payload: Any) -> None:
         """Write an event message (JSON dict or protobuf) at t_ns [ns]; never dropped."""
@@ -221,6 +265,9 @@ class Recorder:
             self._closing = True
             self._cv.notify_all()
         self._thread.join()
+        if self._submit_log is not None:
+            os.close(self._submit_log)
+            self._submit_log = None
         assert self._summary is not None
         self._summary.end_reason = end_reason
         return self._summary
@@ -231,15 +278,24 @@ class Recorder:
             while True:
                 with self._cv:
                     while not self._items and not self._closing:
-                        self._cv.wait()
-                    if not self._items:
+                        due = self._writer.flush_due_in_s()
+                        if due == 0.0:
+                            break
+                        self._cv.wait(due)
+                    if self._items:
+                        kind, item = self._items.popleft()
+                        if kind == "sample":
+                            self._pending_samples -= 1
+                            self._cv.notify_all()
+                    elif self._closing:
                         break
-                    kind, item = self._items.popleft()
-                    if kind == "sample":
-                        self._pending_samples -= 1
-                        self._cv.notify_all()
+                    else:
+                        kind, item = "flush", None
                 if kind == "sample":
                     self._write_sample(item)
+                elif kind == "flush":  # no new message for chunk_seconds: close the chunk now
+                    self._writer.flush()
+                    self._note_flush()
                 else:
                     topic, t_ns, payload = item
                     self._write(topic, t_ns, payload, t_ns)
@@ -251,12 +307,21 @@ class Recorder:
             self._fail(exc)
 
     def _fail(self, exc: Exception) -> None:
-        with contextlib.suppress(Exception):  # keep the chunk in progress if the disk takes it
-            self._writer.flush()
+        full = is_disk_full(exc)
+        if full:
+            self._writer.abort(keep_flushed_only=True)
+        else:
+            with contextlib.suppress(Exception):  # keep the chunk in progress if the disk takes it
+                self._writer.flush()
+                self._note_flush()
         summary = self._builder.close(None)
-        msg = (f"recording {self.path.name} stopped: {exc}; the {summary.frames} samples written "
-               "before are kept")  # fmt: skip
-        self.error = RecordingError(msg)
+        if full:
+            self.error = DiskFullError(self.path, self.samples_kept, free_bytes(self.path.parent))
+            summary.frames = self.samples_kept
+        else:
+            self.error = RecordingError(f"recording {self.path.name} stopped: {exc}; the "
+                                        f"{self.samples_kept} samples written before are kept")
+        msg = str(self.error)
         summary.status, summary.error, summary.drops = "error", msg, self.drops
         self._summary = summary
         with self._cv:
@@ -273,6 +338,14 @@ class Recorder:
             self._builder.observe(topic, log_time, payload)
             if topic == schema.EVENTS and payload.get("kind") == "drops" and self._on_event:
                 self._on_event("drops", dict(payload["data"]))
+        self._note_flush()
+
+    def _note_flush(self) -> None:
+        """Count the samples safely on disk after a chunk closed (the writer flushes after adding
+        the message that made it due, so a sample's own message is in the chunk it closes)."""
+        if self._writer.bytes_flushed != self._flushed_at:
+            self._flushed_at = self._writer.bytes_flushed
+            self.samples_kept = self._builder.summary.frames
 
     def _fresh(self, stream: str, t_ns: int, streams: dict[str, int]) -> bool:
         streams[stream] = int(t_ns)

@@ -5,6 +5,16 @@ Layout under the data folder: ``recordings/<id>.mcap`` (the episode), ``recordin
 ``trash/`` (deleted episodes, restorable until purged), ``index.sqlite``.
 Opening a store recovers files that a crash left unfinished and indexes files it does not know;
 corrupt or foreign files are reported by name (``store.problems``) and skipped.
+
+Crash consistency: the episode file's location is the truth, the sidecar is written before the
+row, and every multi-step change is ordered so that the next open (``scan``) finishes or undoes a
+change a crash cut short (``sessions.crashpoints`` names the points between steps):
+edit: sidecar → row; delete/restore: sidecar moved → file moved → row; purge: file removed →
+sidecar and truncated originals removed → row; rebuild-index: rows cleared → scan. A scan moves a
+sidecar to where its episode file is, takes labels from the sidecar, points a row at where its file
+is, finishes the purge of a trashed row whose file is gone, and drops the row of a recording killed
+before its first write (nothing was recorded). A small reserve file (``.reserve``) is given up when
+the disk is full so the index can still record how the episode ended.
 """
 
 from __future__ import annotations
@@ -21,16 +31,18 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from sessions import paths
+from sessions import crashpoints, paths
 from sessions.episode import LABELS, MODALITIES, Calibration, EpisodeMeta, Summary, check_choice
 from sessions.errors import (
     AmbiguousEpisodeError,
+    DiskFullError,
     EpisodeFileError,
     EpisodeNotFoundError,
     InvalidValueError,
+    is_disk_full,
 )
-from sessions.mcapfile import SUFFIX, has_footer, is_locked, read_header
-from sessions.recovery import recover_file
+from sessions.mcapfile import STARTING, SUFFIX, has_footer, is_locked, read_header
+from sessions.recovery import RECOVERING, TRUNCATED, recover_file
 
 _COLUMNS = """
     id TEXT PRIMARY KEY, task TEXT NOT NULL, modality TEXT NOT NULL, operator TEXT,
@@ -40,6 +52,7 @@ _COLUMNS = """
     status TEXT NOT NULL, error TEXT, trashed INTEGER NOT NULL DEFAULT 0, seed INTEGER
 """
 STATUSES = ("recording", "ok", "recovered", "error", "missing")
+RESERVE_BYTES = 256 * 2**10  # room for the index row and footer once the disk is full [bytes]
 
 
 @dataclass
@@ -87,6 +100,10 @@ class ScanReport:
     recovered: list[str] = field(default_factory=list)
     missing: list[str] = field(default_factory=list)
     problems: list[FileProblem] = field(default_factory=list)
+    # recordings killed before their first write: nothing was recorded, the row is dropped
+    discarded: list[str] = field(default_factory=list)
+    # half-done changes a crash left, finished now: "<id>: what was done"
+    completed: list[str] = field(default_factory=list)
 
 
 class EpisodeStore:
@@ -102,6 +119,8 @@ class EpisodeStore:
         self._db.row_factory = sqlite3.Row
         self._db.execute("PRAGMA journal_mode=WAL")
         self._db.execute(f"CREATE TABLE IF NOT EXISTS episodes ({_COLUMNS})")
+        self._reserve = self.root / ".reserve"
+        self._ensure_reserve()
         self.problems: list[FileProblem] = []
         if recover:
             self.last_scan = self.scan()
@@ -125,6 +144,7 @@ class EpisodeStore:
         """Add a ``recording`` row for a new episode; returns the file path to record into."""
         path = self.path_for(meta.id)
         seed = meta.world.get("seed")
+        self._ensure_reserve()
         self._write_row({
             "id": meta.id, "task": meta.task, "modality": meta.modality,
             "operator": meta.operator, "collection_set": meta.collection_set,
@@ -146,7 +166,8 @@ class EpisodeStore:
                 rebuilt.drops = summary.drops
                 summary = rebuilt
             except (OSError, EpisodeFileError) as exc:
-                summary.error += f" (recovery deferred: {exc})"
+                when = "once the disk has room" if is_disk_full(exc) else "on the next start"
+                summary.error += f" (the file is finished {when}: {exc})"
         if not self._update_from_summary(episode_id, summary, path):
             # the row went away meanwhile (rebuild-index while recording): index the file again
             self._scan_file(path, None, False, ScanReport())
@@ -154,24 +175,19 @@ class EpisodeStore:
 
     def finish_failed_start(self, episode_id: str) -> None:
         """Forget an episode whose file could not even be created (nothing was recorded)."""
-        path = self.path_for(episode_id)
-        if path.exists() and path.stat().st_size == 0:
-            path.unlink()
-        if not path.exists():
-            with self._lock:
-                self._db.execute("DELETE FROM episodes WHERE id=?", (episode_id,))
+        if not self.path_for(episode_id).exists():
+            self._exec("DELETE FROM episodes WHERE id=?", (episode_id,))
 
     def _update_from_summary(self, episode_id: str, s: Summary, path: Path) -> bool:
         """Write a summary into the row; False when there is no such row."""
         t0 = s.first_ns or 0
         pauses = [((a - t0) / 1e9, (b - t0) / 1e9, r) for a, b, r in s.pauses]
-        with self._lock:
-            cur = self._db.execute(
-                "UPDATE episodes SET duration_s=?, frames=?, pauses=?, infeasible_events=?, "
-                "drops=?, size=?, status=?, error=? WHERE id=?",
-                (s.duration_s, s.frames, json.dumps(pauses), s.infeasible_events, s.drops,
-                 _size(path), s.status, s.error, episode_id),
-            )  # fmt: skip
+        cur = self._exec(
+            "UPDATE episodes SET duration_s=?, frames=?, pauses=?, infeasible_events=?, "
+            "drops=?, size=?, status=?, error=? WHERE id=?",
+            (s.duration_s, s.frames, json.dumps(pauses), s.infeasible_events, s.drops,
+             _size(path), s.status, s.error, episode_id),
+        )  # fmt: skip
         return cur.rowcount > 0
 
     # ---- queries -------------------------------------------------------------------------
@@ -225,13 +241,17 @@ class EpisodeStore:
         return self._edit(rec.id, tags=json.dumps(tags))
 
     def _edit(self, episode_id: str, **cols: Any) -> EpisodeRecord:
+        """Sidecar first (the truth a scan and rebuild-index read), then the row."""
         rec = self.get(episode_id)
         with self._lock:
+            new = EpisodeRecord(**{**rec.to_dict(), **cols,
+                                   **({"tags": json.loads(cols["tags"])} if "tags" in cols
+                                      else {})})  # fmt: skip
+            self._write_sidecar(new)
+            crashpoints.reached("edit:sidecar-written")
             sets = ", ".join(f"{c}=?" for c in cols)
-            self._db.execute(f"UPDATE episodes SET {sets} WHERE id=?", (*cols.values(), rec.id))
-        rec = self.get(rec.id)
-        self._write_sidecar(rec)
-        return rec
+            self._exec(f"UPDATE episodes SET {sets} WHERE id=?", (*cols.values(), rec.id))
+        return self.get(rec.id)
 
     def delete(self, episode_id: str) -> EpisodeRecord:
         """Move an episode's files to the trash (``restore`` brings them back)."""
@@ -239,7 +259,10 @@ class EpisodeStore:
         if rec.trashed:
             raise InvalidValueError(f"episode {rec.id} is already in the trash")
         if rec.status == "recording":
-            raise InvalidValueError(f"episode {rec.id} is being recorded; stop it first")
+            if is_locked(self.file_path(rec)) or is_locked(_starting(self.file_path(rec))):
+                raise InvalidValueError(f"episode {rec.id} is being recorded; stop it first")
+            self.scan()  # its recorder died: recover (or drop) it first
+            rec = self.get(rec.id)
         self._move(rec, self.recordings, self.trash)
         return self._set_location(rec, self.trash, trashed=True)
 
@@ -261,62 +284,111 @@ class EpisodeStore:
             raise InvalidValueError(f"purge removes only trashed episodes; not in the trash: "
                                     f"{', '.join(not_trashed)} (delete them first)")  # fmt: skip
         for rec in recs:
-            for p in self.trash.glob(f"{rec.id}*"):
-                p.unlink()
-            with self._lock:
-                self._db.execute("DELETE FROM episodes WHERE id=?", (rec.id,))
+            (self.trash / f"{rec.id}{SUFFIX}").unlink(missing_ok=True)
+            crashpoints.reached("purge:file-removed")
+            self._purge_leftovers(rec.id)
         if episode_ids is None:
-            for p in self.trash.glob(f"*{SUFFIX}.truncated"):
+            for p in self.trash.glob(f"*{TRUNCATED}"):
                 p.unlink()
         return [r.id for r in recs]
 
+    def _purge_leftovers(self, episode_id: str) -> None:
+        """The rest of a purge once the episode file is gone: sidecar, originals, then the row."""
+        for p in self.trash.glob(f"{episode_id}.*"):
+            p.unlink()
+        crashpoints.reached("purge:leftovers-removed")
+        self._exec("DELETE FROM episodes WHERE id=?", (episode_id,))
+
     def _move(self, rec: EpisodeRecord, src: Path, dst: Path) -> None:
-        for suffix in (SUFFIX, ".json"):
-            s = src / f"{rec.id}{suffix}"
+        """Sidecar, then the episode file (the commit: a scan makes the rest follow it)."""
+        moves = [(src / f"{rec.id}{sfx}", dst / f"{rec.id}{sfx}") for sfx in (".json", SUFFIX)]
+        for s, d in moves:
+            if s.exists() and d.exists():
+                raise InvalidValueError(f"{d} already exists; not overwriting it")
+        for (s, d), step in zip(moves, ("move:sidecar-moved", "move:file-moved"), strict=True):
             if s.exists():
-                if (dst / s.name).exists():
-                    raise InvalidValueError(f"{dst / s.name} already exists; not overwriting it")
-                shutil.move(s, dst / s.name)
+                shutil.move(s, d)
+            crashpoints.reached(step)
 
     def _set_location(self, rec: EpisodeRecord, folder: Path, trashed: bool) -> EpisodeRecord:
-        with self._lock:
-            self._db.execute("UPDATE episodes SET file=?, trashed=? WHERE id=?",
-                             (self._rel(folder / f"{rec.id}{SUFFIX}"), int(trashed), rec.id))
+        self._exec("UPDATE episodes SET file=?, trashed=? WHERE id=?",
+                   (self._rel(folder / f"{rec.id}{SUFFIX}"), int(trashed), rec.id))  # fmt: skip
         return self.get(rec.id)
 
     # ---- consistency with the files ------------------------------------------------------
     def scan(self) -> ScanReport:
-        """Recover unfinished files, index unknown ones, mark rows whose file is gone."""
+        """Recover unfinished files, index unknown ones, finish changes a crash cut short, mark
+        rows whose file is gone."""
         report = ScanReport()
         with self._lock:
-            known = {r["file"]: r for r in self._db.execute("SELECT * FROM episodes")}
+            known = {r["id"]: r for r in self._db.execute("SELECT * FROM episodes")}
+        files: dict[str, tuple[Path, bool]] = {}
         for folder, trashed in ((self.recordings, False), (self.trash, True)):
             for path in sorted(folder.iterdir()):
-                row = known.pop(self._rel(path), None)
-                if path.suffix == ".json" or path.name.endswith((".truncated", ".recovering")):
-                    continue
-                if path.suffix != SUFFIX or not path.is_file():
+                if path.name.endswith(RECOVERING) or (path.name.endswith(STARTING)
+                                                      and not is_locked(path)):  # fmt: skip
+                    path.unlink(missing_ok=True)  # a recovery or a start that died half-way
+                elif path.suffix == SUFFIX and path.is_file():
+                    files[path.stem] = (path, trashed)
+                elif path.suffix != ".json" and not path.name.endswith((TRUNCATED, STARTING)):
                     report.problems.append(FileProblem(str(path), "not an episode file (.mcap)"))
-                    continue
-                self._scan_file(path, row, trashed, report)
+        for episode_id, (path, trashed) in files.items():
+            self._follow_file(episode_id, path, trashed, known.get(episode_id), report)
+            self._scan_file(path, self._row(episode_id), trashed, report)
+            known.pop(episode_id, None)
         for row in known.values():
-            if row["status"] != "missing":
-                with self._lock:
-                    self._db.execute("UPDATE episodes SET status='missing' WHERE id=?",
-                                     (row["id"],))
-                report.missing.append(row["id"])
+            self._file_gone(row, report)
+        for orphan in self.trash.glob("*.json"):
+            if orphan.stem not in files:  # a purge cut short after removing the file
+                orphan.unlink()
         return report
+
+    def _follow_file(self, episode_id: str, path: Path, trashed: bool, row: sqlite3.Row | None,
+                     report: ScanReport) -> None:  # fmt: skip
+        """Make the sidecar and the row follow where the episode file is (a move cut short)."""
+        side = path.with_suffix(".json")
+        other = (self.recordings if trashed else self.trash) / side.name
+        if other.exists():
+            if side.exists():
+                other.unlink()
+            else:
+                os.replace(other, side)
+            report.completed.append(f"{episode_id}: sidecar moved next to {self._rel(path)}")
+        if row is not None and (row["file"] != self._rel(path) or bool(row["trashed"]) != trashed):
+            self._exec("UPDATE episodes SET file=?, trashed=? WHERE id=?",
+                       (self._rel(path), int(trashed), episode_id))  # fmt: skip
+            report.completed.append(f"{episode_id}: index points at {self._rel(path)}")
+
+    def _file_gone(self, row: sqlite3.Row, report: ScanReport) -> None:
+        """A row without an episode file: a purge or a start cut short, or a file lost."""
+        episode_id = row["id"]
+        if row["trashed"]:
+            self._purge_leftovers(episode_id)
+            report.completed.append(f"{episode_id}: purge finished")
+        elif row["status"] == "recording" and not is_locked(_starting(self.path_for(episode_id))):
+            self._exec("DELETE FROM episodes WHERE id=?", (episode_id,))
+            report.discarded.append(episode_id)
+        elif row["status"] not in ("missing", "recording"):
+            self._exec("UPDATE episodes SET status='missing' WHERE id=?", (episode_id,))
+            report.missing.append(episode_id)
+
+    def _row(self, episode_id: str) -> sqlite3.Row | None:
+        with self._lock:
+            row: sqlite3.Row | None = self._db.execute(
+                "SELECT * FROM episodes WHERE id=?", (episode_id,)).fetchone()
+        return row
 
     def _scan_file(self, path: Path, row: sqlite3.Row | None, trashed: bool,
                    report: ScanReport) -> None:  # fmt: skip
         if row is not None and row["status"] in ("ok", "recovered") and row["size"] == _size(path):
+            self._sync_sidecar(path, row)
             return
         try:
             if is_locked(path):
                 return  # being recorded right now
             if not has_footer(path):
                 error = row["error"] if row is not None else ""
-                summary = recover_file(path, self.trash, error=error or "")
+                recover_file(path, self.trash, error=error or "")
                 report.recovered.append(path.stem)
             header = read_header(path)
         except EpisodeFileError as exc:
@@ -333,22 +405,35 @@ class EpisodeStore:
         if row is None:
             self._index_file(path, header.meta, header.calibration, trashed)
             report.added.append(header.meta.id)
+        else:
+            self._sync_sidecar(path, row)
         self._update_from_summary(header.meta.id, summary, path)
+
+    def _sync_sidecar(self, path: Path, row: sqlite3.Row) -> None:
+        """The sidecar is written before the row: where they differ, an edit was cut short."""
+        side = _read_sidecar(path.with_suffix(".json"))
+        if not side:
+            return
+        cols = {"label": side.get("label", "unlabelled"), "notes": side.get("notes", ""),
+                "tags": json.dumps(side.get("tags", []))}  # fmt: skip
+        if any((row[c] or "") != v for c, v in cols.items() if c != "tags") or \
+                json.loads(row["tags"] or "[]") != side.get("tags", []):
+            self._exec("UPDATE episodes SET label=?, notes=?, tags=? WHERE id=?",
+                       (*cols.values(), row["id"]))  # fmt: skip
 
     def _index_file(self, path: Path, meta: EpisodeMeta, calib: Calibration, trashed: bool) -> None:
         self.begin(meta, calib)
         side = _read_sidecar(path.with_suffix(".json"))
-        with self._lock:
-            self._db.execute(
-                "UPDATE episodes SET file=?, trashed=?, label=?, notes=?, tags=? WHERE id=?",
-                (self._rel(path), int(trashed), side.get("label", "unlabelled"),
-                 side.get("notes", ""), json.dumps(side.get("tags", [])), meta.id),
-            )  # fmt: skip
+        self._exec(
+            "UPDATE episodes SET file=?, trashed=?, label=?, notes=?, tags=? WHERE id=?",
+            (self._rel(path), int(trashed), side.get("label", "unlabelled"),
+             side.get("notes", ""), json.dumps(side.get("tags", [])), meta.id),
+        )  # fmt: skip
 
     def rebuild_index(self) -> ScanReport:
         """Drop the index and rebuild it from the files (labels/notes/tags from the sidecars)."""
-        with self._lock:
-            self._db.execute("DELETE FROM episodes")
+        self._exec("DELETE FROM episodes")
+        crashpoints.reached("rebuild:index-cleared")
         report = self.scan()
         self.problems = report.problems
         return report
@@ -358,12 +443,36 @@ class EpisodeStore:
         return str(Path(path).relative_to(self.root))
 
     def _write_row(self, cols: dict[str, Any]) -> None:
+        self._exec(f"INSERT OR REPLACE INTO episodes ({', '.join(cols)}) "
+                   f"VALUES ({', '.join('?' * len(cols))})", tuple(cols.values()))  # fmt: skip
+
+    def _exec(self, sql: str, args: Sequence[object] = ()) -> sqlite3.Cursor:
+        """Run one write; on a full disk give up the reserve and try once more, else raise
+        DiskFullError naming the index."""
         with self._lock:
-            self._db.execute(
-                f"INSERT OR REPLACE INTO episodes ({', '.join(cols)}) "
-                f"VALUES ({', '.join('?' * len(cols))})",
-                tuple(cols.values()),
-            )
+            try:
+                return self._db.execute(sql, args)
+            except sqlite3.OperationalError as exc:
+                if exc.sqlite_errorcode != sqlite3.SQLITE_FULL:
+                    raise
+                if self._reserve.exists():
+                    self._reserve.unlink()
+                    return self._db.execute(sql, args)
+                index = paths.index_path(self.root)
+                raise DiskFullError(index, 0, paths.free_bytes(self.root), detail=(
+                    f"cannot write the episode index {index}: {exc} "
+                    f"({paths.free_bytes(self.root) / 2**20:.1f} MB free)")) from exc  # fmt: skip
+
+    def _ensure_reserve(self) -> None:
+        """Keep RESERVE_BYTES of real (not sparse) space aside while the disk has room."""
+        if self._reserve.exists() or paths.free_bytes(self.root) < 4 * RESERVE_BYTES:
+            return
+        tmp = self._reserve.with_name(self._reserve.name + ".tmp")
+        try:
+            tmp.write_bytes(b"\0" * RESERVE_BYTES)
+            os.replace(tmp, self._reserve)
+        except OSError:
+            tmp.unlink(missing_ok=True)
 
     def _write_sidecar(self, rec: EpisodeRecord) -> None:
         side = (self.root / rec.file).with_suffix(".json")
@@ -405,6 +514,10 @@ class EpisodeStore:
             file=r["file"], size=r["size"] or 0, calibration_hash=r["calibration_hash"] or "",
             status=r["status"], error=r["error"] or "", trashed=bool(r["trashed"]), seed=r["seed"],
         )  # fmt: skip
+
+
+def _starting(path: Path) -> Path:
+    return path.with_name(path.name + STARTING)
 
 
 def _size(path: Path) -> int:

@@ -19,6 +19,7 @@ from test_sessions_helpers import PERIOD, T0, make_sample, mcap_files, record_ep
 from sessions import schema
 from sessions.capture import EpisodeCapture
 from sessions.episode import Calibration
+from sessions.errors import DiskFullError
 from sessions.mcapfile import has_footer, read_header
 from sessions.recorder import RecorderConfig
 from sessions.store import EpisodeStore
@@ -120,14 +121,18 @@ def test_full_disk_stops_recording_with_clear_message_and_keeps_what_was_written
         for i in range(200):
             if cap.submit(make_sample(T0 + i * PERIOD)):
                 accepted += 1
-        rec = cap.stop(T0 + 200 * PERIOD)
-    assert cap.recorder.error is not None
-    assert "No space left on device" in str(cap.recorder.error)
-    assert cap.id in str(cap.recorder.error) and "kept" in str(cap.recorder.error)
+        with pytest.raises(DiskFullError) as caught:
+            cap.stop(T0 + 200 * PERIOD)
+        rec = store.get(cap.id)
+    err = caught.value
+    assert err is cap.recorder.error and str(err).startswith("disk full: ")
+    assert cap.id in str(err) and f"its {err.samples_kept} samples written before are kept" in str(
+        err) and "MB free" in str(err)
     assert events and events[0][0] == "recorder_error"
     assert accepted < 200  # it stopped accepting after the error
-    assert rec.status == "recovered" and "No space left" in rec.error
-    assert 0 < rec.frames <= accepted
+    assert rec.status == "error" and rec.error.startswith("disk full: ")
+    assert 0 < rec.frames == err.samples_kept <= accepted  # the row counts what the file holds
+    assert not list((tmp_path / "recordings").glob("*.recovering"))
 
 
 class SlowFile:
@@ -189,7 +194,7 @@ def test_writer_error_keeps_the_chunk_in_progress(tmp_path):
         cap.recorder.event(schema.EVENTS, T0, {"kind": "x", "data": {"bad": float("nan")}})
         rec = cap.stop(T0 + PERIOD)
     assert "Out of range float values" in rec.error
-    assert rec.status == "recovered" and rec.frames == 1
+    assert rec.status == "error" and rec.frames == 1
 
 
 def test_config_rejects_bad_values():
