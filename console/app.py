@@ -9,14 +9,18 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from typing import ClassVar
 
-from textual.app import App
+from textual import on
+from textual.app import App, SystemCommand
 from textual.binding import Binding, BindingType
+from textual.notifications import Notification, Notify
+from textual.screen import Screen
 
 from console.screens.deploy import DeployScreen
 from console.screens.episodes import EpisodesScreen
+from console.screens.help import HelpScreen, key_help
 from console.screens.live import LiveScreen
 from console.screens.training import TrainingScreen
 from console.services import Services
@@ -27,17 +31,23 @@ class ArmimicApp(App[None]):
 
     TITLE = "ARMimic"
     CSS_PATH = "app.tcss"
+    #: The screens' keys are 1-4 (or F1-F4); the footer shows them as one group to leave room
+    #: for each screen's own keys at 80 columns. `?` lists every key of the current screen.
+    SCREENS_GROUP = Binding.Group("Screen", compact=True)
     BINDINGS: ClassVar[list[BindingType]] = [
-        Binding("f1,1", "switch_mode('live')", "Live"),
-        Binding("f2,2", "switch_mode('episodes')", "Episodes"),
-        Binding("f3,3", "switch_mode('training')", "Training"),
-        Binding("f4,4", "switch_mode('deploy')", "Deploy"),
+        Binding("1,f1", "switch_mode('live')", "Live screen", group=SCREENS_GROUP),
+        Binding("2,f2", "switch_mode('episodes')", "Episodes screen", group=SCREENS_GROUP),
+        Binding("3,f3", "switch_mode('training')", "Training screen", group=SCREENS_GROUP),
+        Binding("4,f4", "switch_mode('deploy')", "Deploy screen", group=SCREENS_GROUP),
+        Binding("question_mark", "help", "Help"),
         Binding("q", "quit", "Quit"),
     ]
 
     def __init__(self, services: Services) -> None:
         super().__init__()
         self.services = services
+        #: toasts on screen by (message, title, severity), with how often each was raised
+        self._repeats: dict[tuple[str, str, str], tuple[Notification, int]] = {}
         self.sub_title = services.hal_source
         hint = None
         if services.preview is not None:
@@ -49,6 +59,34 @@ class ArmimicApp(App[None]):
 
     def on_mount(self) -> None:
         self.switch_mode("live")
+
+    @on(Notify)
+    def fold_repeats(self, event: Notify) -> None:
+        """A toast identical to one still shown replaces it with a count ("headset stale ×3"),
+        so repeated warnings do not pile up over the panels. Runs before textual adds the toast."""
+        new = event.notification
+        key = (new.message, new.title, new.severity)
+        shown = {n.identity for n in self._notifications}  # iterating drops expired toasts
+        self._repeats = {k: v for k, v in self._repeats.items() if v[0].identity in shown}
+        count = 1
+        if key in self._repeats:
+            previous, count = self._repeats[key]
+            self._unnotify(previous, refresh=False)
+            count += 1
+            new.message = f"{new.message} ×{count}"
+        self._repeats[key] = (new, count)
+
+    def get_system_commands(self, screen: Screen[object]) -> Iterable[SystemCommand]:
+        """Textual's commands, with its key panel replaced by the help screen."""
+        for command in super().get_system_commands(screen):
+            if command.title != "Keys":
+                yield command
+        yield SystemCommand("Keys", "Every key of this screen, with what it does", self.action_help)
+
+    def action_help(self) -> None:
+        if not isinstance(self.screen, HelpScreen):
+            title = f"Keys of {self.current_mode.capitalize()}"
+            self.push_screen(HelpScreen(title, key_help(self.screen)))
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:

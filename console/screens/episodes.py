@@ -28,20 +28,21 @@ class EpisodesScreen(Screen[None]):
     """A sortable, filterable table over the episode index, with the selected one's details."""
 
     CSS_PATH = "episodes.tcss"
+    LABEL = Binding.Group("Label", compact=True)
     BINDINGS: ClassVar[list[BindingType]] = [
         Binding("slash", "focus_filter", "Filter"),
-        Binding("g", "label('success')", "Success"),
-        Binding("f", "label('failed')", "Failed"),
+        Binding("g", "label('success')", "Label success", group=LABEL),
+        Binding("f", "label('failed')", "Label failed", group=LABEL),
         Binding("p", "replay", "Replay"),
-        Binding("delete,d", "delete", "Del"),
         Binding("m", "mark", "Mark"),
-        Binding("e", "notes", "Notes"),
-        Binding("t", "tags", "Tags"),
-        Binding("s", "sort", "Sort"),
-        Binding("x", "toggle_trash", "Trash"),
-        Binding("left_square_bracket", "scrub(-1)", "Frame-", show=False),
-        Binding("right_square_bracket", "scrub(1)", "Frame+", show=False),
-        Binding("escape", "focus_table", "Table", show=False),
+        Binding("d,delete", "delete", "Move to trash (in the trash: restore)", show=False),
+        Binding("e", "notes", "Edit notes", show=False),
+        Binding("t", "tags", "Edit tags (a b -c)", show=False),
+        Binding("s", "sort", "Sort by the next column", show=False),
+        Binding("x", "toggle_trash", "Show the trash / the episodes", show=False),
+        Binding("left_square_bracket", "scrub(-1)", "Preview 5 frames back", show=False),
+        Binding("right_square_bracket", "scrub(1)", "Preview 5 frames on", show=False),
+        Binding("escape", "focus_table", "Back to the table", show=False),
     ]
 
     class Loaded(Message):

@@ -34,15 +34,17 @@ class LiveScreen(Screen[None]):
     """The big feasibility indicator over joints, clearances, session health and the event log."""
 
     CSS_PATH = "live.tcss"
+    JOG = Binding.Group("Jog", compact=True)
+    YAW = Binding.Group("Yaw", compact=True)
     BINDINGS: ClassVar[list[BindingType]] = [
-        Binding("r", "toggle_recording", "Rec start/stop"),
-        Binding("n", "next_solution", "Next IK"),
-        Binding("up", "jog(1, 0, 0)", "Jog base", show=False, priority=True),
-        Binding("down", "jog(-1, 0, 0)", "Jog base", show=False, priority=True),
-        Binding("left", "jog(0, 1, 0)", "Jog base", show=False, priority=True),
-        Binding("right", "jog(0, -1, 0)", "Jog base", show=False, priority=True),
-        Binding("comma", "jog(0, 0, 1)", "Yaw", show=False),
-        Binding("full_stop", "jog(0, 0, -1)", "Yaw", show=False),
+        Binding("r", "toggle_recording", "Record", tooltip="start / stop recording an episode"),
+        Binding("n", "next_solution", "Next IK", tooltip="next arm configuration, same hand pose"),
+        Binding("up", "jog(1, 0, 0)", "Jog base forward (+x, 1 cm)", priority=True, group=JOG),
+        Binding("down", "jog(-1, 0, 0)", "Jog base back (-x, 1 cm)", priority=True, group=JOG),
+        Binding("left", "jog(0, 1, 0)", "Jog base left (+y, 1 cm)", priority=True, group=JOG),
+        Binding("right", "jog(0, -1, 0)", "Jog base right (-y, 1 cm)", priority=True, group=JOG),
+        Binding("comma", "jog(0, 0, 1)", "Yaw base left (+1°, about z)", group=YAW),
+        Binding("full_stop", "jog(0, 0, -1)", "Yaw base right (-1°, about z)", group=YAW),
     ]
 
     class StatusUpdated(Message):

@@ -37,8 +37,8 @@ class TrainingScreen(Screen[None]):
         Binding("l", "launch", "Launch"),
         Binding("x", "cancel", "Cancel"),
         Binding("p", "preset", "Preset"),
-        Binding("e", "focus_field('#episodes')", "Episodes"),
-        Binding("n", "focus_field('#steps')", "Steps"),
+        Binding("e", "focus_field('#episodes')", "Edit the episode choice", show=False),
+        Binding("n", "focus_field('#steps')", "Edit the step count", show=False),
         Binding("r", "refresh_runs", "Runs"),
         Binding("escape", "focus_field('#runs')", "Back", show=False),
     ]
