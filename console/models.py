@@ -65,19 +65,3 @@ class TrainingProgress:
     loss: float | None = None
     eta_s: float | None = None
     lr: float | None = None
-
-
-@dataclass(frozen=True, slots=True)
-class DeployTelemetry:
-    """One control tick of a deployment: chunk timing, ensembling, safety refusals."""
-
-    tick: int
-    t_s: float
-    chunk_ms: float | None = None
-    ensembled: int = 0
-    refusals: int = 0
-    last_refusal: str | None = None
-    q: tuple[float, ...] = ()
-    gripper: float | None = None
-    success: bool | None = None
-    done: bool = False

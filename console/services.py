@@ -15,8 +15,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
 
-from console.deploy_run import DeployRequest, DeployRunner, TelemetrySink, policy_runner
 from console.models import LiveEvent, LiveStatus
+from learning.deploy.runner import Deployment, DeployRequest, TickSink, deployment
 
 if TYPE_CHECKING:
     from console.preview import MeshcatPreview
@@ -62,7 +62,7 @@ class Services:
     #: how to run the ``armimic`` CLI as a child process (training, processing, deployment)
     cli: list[str] = field(default_factory=lambda: [sys.executable, "-m", "console.cli"])
     #: makes the runner of one deployment (tests hand in a scripted one)
-    deploy_runner: Callable[[DeployRequest, TelemetrySink], DeployRunner] = policy_runner
+    deploy_runner: Callable[[DeployRequest, TickSink], Deployment] = deployment
     hal_path: str | None = None
     #: episode ids marked in Episodes (m); Training offers them as its episode choice
     selected_episodes: set[str] = field(default_factory=set)

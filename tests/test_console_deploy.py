@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import threading
 import time
 from pathlib import Path
@@ -11,11 +12,12 @@ from typing import ClassVar
 import pytest
 
 from console.app import ArmimicApp
-from console.deploy_run import DeployOutcome, DeployRequest, TelemetrySink
-from console.models import DeployTelemetry
 from console.screens.confirm import ConfirmModal
 from console.screens.deploy import DeployScreen
 from console.services import Services
+from learning.deploy.realtime import EndReason, RunSummary
+from learning.deploy.runner import DeployOutcome, DeployRequest, DeployTick, TickSink
+from tests.deploy_fixtures import SMALL_WORLD_HAL, slow_host, tiny_checkpoint
 
 pytestmark = pytest.mark.tui
 
@@ -25,7 +27,7 @@ class ScriptedRunner:
 
     made: ClassVar[list[DeployRequest]] = []
 
-    def __init__(self, request: DeployRequest, on_tick: TelemetrySink) -> None:
+    def __init__(self, request: DeployRequest, on_tick: TickSink) -> None:
         self.request, self.on_tick = request, on_tick
         self.stop_event = threading.Event()
         self.first_tick = threading.Event()
@@ -35,12 +37,23 @@ class ScriptedRunner:
         tick = 0
         while not self.stop_event.is_set():
             tick += 1
-            self.on_tick(DeployTelemetry(tick=tick, t_s=tick * 0.04, chunk_ms=40.0,
-                                         refusals=1, last_refusal="speed: joint 2 too fast",
-                                         q=(0.0,) * 6, gripper=1.0))  # fmt: skip
+            refusal = "speed: joint 2 too fast"
+            self.on_tick(
+                DeployTick(
+                    tick=tick,
+                    t_s=tick * 0.04,
+                    period_ms=40.0,
+                    q=(0.0,) * 6,
+                    gripper=1.0,
+                    refusals=1,
+                    last_refusal=refusal,
+                    success=None,
+                )
+            )
             self.first_tick.set()
             self.stop_event.wait(0.04)
-        return DeployOutcome(f"{tick} ticks; ended: stop requested", clean=True)
+        end = EndReason.STOP_REQUEST
+        return DeployOutcome(RunSummary(tick, tick, 0, "stop_request: stop requested", end))
 
     def stop(self) -> None:
         self.stop_event.set()
@@ -131,7 +144,8 @@ def test_deploy_snapshot(app: ArmimicApp, snap_compare) -> None:  # type: ignore
 async def test_safety_stopped_dry_run_does_not_unlock_arming(tmp_path: Path) -> None:
     class SafetyStopped(ScriptedRunner):
         def run(self) -> DeployOutcome:
-            return DeployOutcome("1 ticks; ended: stale: observation is 572 ms old", clean=False)
+            detail = "stale: observation is 572 ms old"
+            return DeployOutcome(RunSummary(1, 0, 0, detail, EndReason.SAFETY))
 
     (tmp_path / "runs" / "r").mkdir(parents=True)
     (tmp_path / "runs" / "r" / "model.safetensors").write_bytes(b"")
@@ -147,3 +161,34 @@ async def test_safety_stopped_dry_run_does_not_unlock_arming(tmp_path: Path) -> 
         await pilot.pause()
         assert [r.robot for r in ScriptedRunner.made] == ["mock"]
         assert any("dry run not passed" in n.message for n in app._notifications)
+
+
+async def test_dry_run_on_a_starved_host_passes_on_the_mock_clock(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The real runner, a machine far too slow for 25 Hz (every render 250 ms, every chunk
+    300 ms): the dry run runs on the mock world's clock, so nothing goes stale and arming
+    unlocks (on the wall clock it ended "stale: observation is 2xx ms old" every time)."""
+    run = tiny_checkpoint(tmp_path / "train")
+    (tmp_path / "runs").mkdir()
+    run.rename(tmp_path / "runs" / "tiny")
+    hal = tmp_path / "hal.toml"
+    hal.write_text(SMALL_WORLD_HAL)
+    slow_host(monkeypatch)
+    app = ArmimicApp(Services(data_dir=tmp_path, hal_path=str(hal)))
+    async with app.run_test(size=(80, 24)) as pilot:
+        screen = await open_deploy(app, pilot)
+        await pilot.press("d")
+        for _ in range(600):  # bounded: until 6 ticks ran, or the run ended
+            await pilot.pause(0.05)
+            last = screen.last
+            if screen.runner is None or (last is not None and last.tick >= 6):
+                break
+        await pilot.press("space")
+        await app.workers.wait_for_complete()
+        await pilot.pause()
+        assert screen.last is not None and screen.last.tick >= 6
+        assert screen.last.refusals == 0
+        ended = [n.message for n in app._notifications if n.message.startswith("tiny on mock")]
+        assert ended and int(re.search(r"(\d+) commands", ended[-1]).group(1)) > 0, ended
+        assert "tiny" in screen.dry_run_passed, ended

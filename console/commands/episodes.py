@@ -4,45 +4,15 @@ index of the data folder (see docs/recording.md)."""
 from __future__ import annotations
 
 import argparse
-import functools
 import sys
 import time
 from collections.abc import Callable
 from typing import Any
 
 from console.cli import add_common, emit
+from console.cli_common import guarded, open_store, report_problems
 from sessions.episode import LABELS, MODALITIES
-from sessions.errors import SessionsError
-from sessions.store import EpisodeRecord, EpisodeStore, FileProblem
-
-
-def guarded(fn: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:
-    """Turn a sessions error into one clear line on stderr and exit code 2."""
-
-    @functools.wraps(fn)
-    def run(args: argparse.Namespace) -> int:
-        try:
-            return fn(args)
-        except SessionsError as exc:
-            print(f"armimic {args.command}: error: {exc}", file=sys.stderr)
-            return 2
-
-    return run
-
-
-def open_store(args: argparse.Namespace) -> EpisodeStore:
-    store = EpisodeStore(args.data_dir)
-    report_problems(store.problems)
-    recovered = store.last_scan.recovered
-    if recovered:
-        print(f"recovered {len(recovered)} unfinished episode(s): {', '.join(recovered)}",
-              file=sys.stderr)  # fmt: skip
-    return store
-
-
-def report_problems(problems: list[FileProblem]) -> None:
-    for p in problems:
-        print(f"warning: {p.path}: {p.reason}; skipped", file=sys.stderr)
+from sessions.store import EpisodeRecord, EpisodeStore
 
 
 def _when(ns: int) -> str:

@@ -7,7 +7,7 @@ import json
 import sys
 
 from console.cli import add_common, emit
-from console.commands.train import resolve
+from console.cli_common import resolve
 from sessions.paths import data_dir, runs_dir
 
 

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from console.cli import add_common, emit
-from console.commands.train import resolve
+from console.cli_common import resolve
 from sessions.paths import data_dir, datasets_dir
 
 

@@ -6,7 +6,7 @@ import argparse
 import json
 
 from console.cli import add_common, emit
-from console.commands.episodes import guarded
+from console.cli_common import guarded
 from sessions.collect import CollectResult, record_episodes
 from sessions.episode import MODALITIES
 

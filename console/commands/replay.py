@@ -7,7 +7,7 @@ import json
 import sys
 
 from console.cli import add_common, emit
-from console.commands.episodes import guarded, open_store
+from console.cli_common import guarded, open_store
 from sessions.episode import LABELS
 from sessions.replay import ROBOTS, ReplayResult, replay_file, replay_set
 

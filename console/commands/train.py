@@ -12,13 +12,8 @@ from pathlib import Path
 from typing import Any
 
 from console.cli import add_common, emit
+from console.cli_common import resolve
 from sessions.paths import data_dir, datasets_dir, runs_dir
-
-
-def resolve(path: str, base: Path) -> Path:
-    """A bare name means a folder under ``base`` (datasets/ or runs/ in the data folder)."""
-    p = Path(path).expanduser()
-    return p if p.is_absolute() or p.parent != Path(".") or p.exists() else base / p
 
 
 def progress_line(rec: dict[str, Any]) -> str:

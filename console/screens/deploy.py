@@ -13,11 +13,11 @@ from textual.message import Message
 from textual.screen import Screen
 from textual.widgets import Footer, Header, Label, ListItem, ListView, Static
 
-from console.deploy_run import DeployRequest, DeployRunner
-from console.models import DeployTelemetry, Severity
+from console.models import Severity
 from console.runs import RunInfo, list_runs
 from console.screens.confirm import ConfirmModal
 from console.services import Services
+from learning.deploy.runner import Deployment, DeployRequest, DeployTick
 
 ROBOTS = ("mock", "ur")
 
@@ -37,7 +37,7 @@ class DeployScreen(Screen[None]):
     class Telemetry(Message):
         """One control tick; only the newest waiting one is kept (25 Hz)."""
 
-        def __init__(self, telemetry: DeployTelemetry) -> None:
+        def __init__(self, telemetry: DeployTick) -> None:
             super().__init__()
             self.telemetry = telemetry
 
@@ -61,9 +61,9 @@ class DeployScreen(Screen[None]):
         self.services = services
         self.robot = "mock"
         self.runs: list[RunInfo] = []
-        self.runner: DeployRunner | None = None
+        self.runner: Deployment | None = None
         self.dry_run_passed: set[str] = set()
-        self.last: DeployTelemetry | None = None
+        self.last: DeployTick | None = None
 
     def compose(self) -> ComposeResult:
         yield Header()
@@ -119,7 +119,7 @@ class DeployScreen(Screen[None]):
         if self.runner is not None:
             self.notify("a deployment is running: space stops it", severity="warning")
             return
-        request = DeployRequest(run.path, robot, self.services.hal_path)
+        request = DeployRequest(run.path, robot, self.services.hal_path, duration_s=30.0)
         self.runner = self.services.deploy_runner(
             request, lambda t: self.post_message(self.Telemetry(t))
         )
@@ -178,7 +178,7 @@ class DeployScreen(Screen[None]):
         t = self.last = message.telemetry
         q = " ".join(f"{v:+.2f}" for v in t.q) if t.q else "holding"
         lines = [
-            f"tick {t.tick}  t {t.t_s:5.1f} s  period {t.chunk_ms or 0:5.1f} ms",
+            f"tick {t.tick}  t {t.t_s:5.1f} s  period {t.period_ms or 0:5.1f} ms",
             f"q {q}",
             f"gripper {'—' if t.gripper is None else f'{t.gripper:.2f}'}",
             f"safety refusals {t.refusals}" + (f": {t.last_refusal}" if t.last_refusal else ""),

@@ -123,10 +123,21 @@ class ControlLoop:
         """Ask for a stop; the next tick (within one period) sends stopJ."""
         self._stop_request.set()
 
-    def _halt(self, reason: SafetyReason, detail: str, q: FloatArray | None = None) -> TickResult:
+    @property
+    def stop_requested(self) -> bool:
+        """True once ``request_stop`` was called (an operator's stop, not a safety stop)."""
+        return self._stop_request.is_set()
+
+    def halt(self, reason: SafetyReason, detail: str, q: FloatArray | None = None) -> TickResult:
+        """Stop the robot now and stay stopped, recording ``reason`` and ``detail`` with the
+        gate (also for what is found outside it: stale data, an overrun, a stop request)."""
+        if self.stopped is not None:
+            return TickResult(self.tick_index, stop=self.stopped)
         self.robot.stop()
         d = self.gate.refuse(np.full(6, np.nan) if q is None else q, reason, detail, self.clock())
-        log.warning("deployment stopped: %s: %s", reason, detail)
+        operator = reason is SafetyReason.STOP_REQUEST and self.stop_requested
+        log.log(logging.INFO if operator else logging.WARNING, "deployment stopped: %s: %s",
+                reason, detail)  # fmt: skip
         self.stopped = d
         return TickResult(self.tick_index, stop=d)
 
@@ -160,17 +171,17 @@ class ControlLoop:
         if self.stopped is not None:
             return TickResult(self.tick_index, stop=self.stopped)
         if self._stop_request.is_set():
-            return self._halt(SafetyReason.STOP_REQUEST, "stop requested")
+            return self.halt(SafetyReason.STOP_REQUEST, "stop requested")
         c = self.config
         try:
             obs = self.source.read()
         except (ObservationError, DeviceError) as exc:
-            return self._halt(SafetyReason.STALE, f"no usable observation: {exc}")
+            return self.halt(SafetyReason.STALE, f"no usable observation: {exc}")
         age_s = (self.clock() - obs.t_ns) / 1e9
         if age_s > c.stale_s:
-            return self._halt(SafetyReason.STALE, f"observation is {age_s * 1e3:.0f} ms old")
+            return self.halt(SafetyReason.STALE, f"observation is {age_s * 1e3:.0f} ms old")
         if obs.robot.protective_stop:
-            return self._halt(SafetyReason.STOP_REQUEST, f"robot in {obs.robot.safety_mode}")
+            return self.halt(SafetyReason.STOP_REQUEST, f"robot in {obs.robot.safety_mode}")
         k = self.tick_index
         for observe in self.observers:
             observe(obs)
@@ -186,7 +197,7 @@ class ControlLoop:
             for pc in self.planner.poll():
                 self._add_chunk(pc)
         except (ObservationError, ValueError) as exc:
-            return self._halt(SafetyReason.NON_FINITE, str(exc))
+            return self.halt(SafetyReason.NON_FINITE, str(exc))
         self.tick_index += 1
         a = self.ensembler.act(k)
         if a is None:

@@ -54,10 +54,10 @@ class HalSource:
         img = self.headset.read_image(self.max_age_s)
         if img is None or img.T_head is None:
             raise ObservationError("no egocentric image (with head pose) from the headset")
-        rgb = cv2.imdecode(np.frombuffer(img.jpeg, np.uint8), cv2.IMREAD_COLOR)
-        if rgb is None:
+        bgr = cv2.imdecode(np.frombuffer(img.jpeg, np.uint8), cv2.IMREAD_COLOR)
+        if bgr is None:
             raise ObservationError("egocentric image is not a decodable JPEG")
-        rgb = cv2.cvtColor(rgb, cv2.COLOR_BGR2RGB)
+        rgb: NDArray[np.uint8] = np.asarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), np.uint8)
         if not np.all(np.isfinite(img.T_head)):
             raise ObservationError("head pose contains NaN or inf")
         return rgb, ego_view(img.T_head).resized(rgb.shape[:2]), img.t_ns
