@@ -108,7 +108,7 @@ def decode_jpeg(data: NDArray[np.uint8], offsets: NDArray[np.int64], i: int) -> 
     img = cv2.imdecode(data[offsets[i] : offsets[i + 1]], cv2.IMREAD_COLOR)
     if img is None:
         raise DatasetError(f"frame {i}: corrupt JPEG")
-    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+    return np.asarray(cv2.cvtColor(img, cv2.COLOR_BGR2RGB), np.uint8)
 
 
 def resize_for_model(img: NDArray[np.uint8], hw: tuple[int, int]) -> NDArray[np.uint8]:
@@ -163,7 +163,7 @@ def write_dataset(
         for view in (*VIEWS, *(alt_view(v) for v in VIEWS)):
             if view in e.images:
                 arrays[f"{view}_jpeg"], arrays[f"{view}_offsets"] = encode_jpegs(e.images[view])
-        np.savez(root / "episodes" / f"{e.episode_id}.npz", **arrays)
+        np.savez(root / "episodes" / f"{e.episode_id}.npz", allow_pickle=False, **arrays)
         entries.append(
             {
                 "id": e.episode_id,

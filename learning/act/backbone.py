@@ -26,6 +26,11 @@ class FrozenBatchNorm2d(nn.Module):
     With no pretrained weights it is the identity. Same buffers as torchvision's.
     """
 
+    weight: Tensor
+    bias: Tensor
+    running_mean: Tensor
+    running_var: Tensor
+
     def __init__(self, num_features: int, eps: float = 1e-5) -> None:
         super().__init__()
         self.eps = eps
@@ -88,15 +93,16 @@ class ResNet18(nn.Module):
         self.relu = nn.ReLU(inplace=True)
         self.maxpool = nn.MaxPool2d(3, 2, 1)
         chans = [width, width, 2 * width, 4 * width, 8 * width]
-        for i in range(4):
-            dc5 = i == 3 and stride == 16
-            step = 1 if i == 0 or dc5 else 2
-            dil = 2 if dc5 else 1
-            layer = nn.Sequential(
-                BasicBlock(chans[i], chans[i + 1], step, norm),
-                BasicBlock(chans[i + 1], chans[i + 1], 1, norm, dil),
+
+        def stage(i: int) -> nn.Sequential:
+            dc5 = i == 3 and stride == 16  # stride 16: layer4 dilated instead of strided
+            return nn.Sequential(
+                BasicBlock(chans[i], chans[i + 1], 1 if i == 0 or dc5 else 2, norm),
+                BasicBlock(chans[i + 1], chans[i + 1], 1, norm, 2 if dc5 else 1),
             )
-            self.add_module(f"layer{i + 1}", layer)
+
+        # the names layer1..layer4 match torchvision's state dict (pretrained weights load)
+        self.layer1, self.layer2, self.layer3, self.layer4 = (stage(i) for i in range(4))
         for m in self.modules():
             if isinstance(m, nn.Conv2d):
                 nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")

@@ -50,6 +50,10 @@ def kl_to_standard_normal(mu: Tensor, logvar: Tensor) -> Tensor:
 class ACT(nn.Module):
     """Action chunking transformer; see the module docstring for tensor shapes."""
 
+    cvae_pos: Tensor
+    img_mean: Tensor
+    img_std: Tensor
+
     def __init__(self, config: ACTConfig, need_weights: bool = False) -> None:
         super().__init__()
         c = config

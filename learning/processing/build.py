@@ -30,7 +30,8 @@ def select_episodes(store: EpisodeStore, query: str | None) -> list[EpisodeRecor
             raise ValueError(
                 f"--episodes: unknown key(s) {bad}; valid keys: {', '.join(QUERY_KEYS)}"
             )
-        records = store.list(**filters)
+        records = store.list(task=filters.get("task"), modality=filters.get("modality"),
+                             label=filters.get("label"))  # fmt: skip
     elif query:
         records = [store.get(part.strip()) for part in query.split(",") if part.strip()]
     else:

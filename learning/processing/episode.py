@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 from core.robot import QD_MAX
 from learning import features
 from learning.dataset import VIEWS, DatasetError, Episode, alt_view
-from learning.processing.frame import Scene, process_image_variants
+from learning.processing.frame import ProcessedImage, Scene, process_image_variants
 from learning.processing.masks import Segmenter
 from learning.processing.views import ego_view, view_from_intrinsics
 from sessions.align import AlignedEpisode
@@ -169,7 +169,8 @@ def process_episode(
     return out
 
 
-def write_preview(path: Path, ep: AlignedEpisode, i: int, pe, px, out_hw: tuple[int, int]) -> None:  # type: ignore[no-untyped-def]
+def write_preview(path: Path, ep: AlignedEpisode, i: int, pe: ProcessedImage, px: ProcessedImage,
+                  out_hw: tuple[int, int]) -> None:  # fmt: skip
     """One PNG: raw | processed for both views, masks tinted (robot blue, hand green)."""
     h, w = out_hw
     rows = []

@@ -108,11 +108,12 @@ def process_image_variants(
         raise ValueError(f"image is {image.shape[:2]}, its camera model is for {view.hw}")
     actors = actors or (scene.actor,)
     h, w = out_hw
-    img = cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA)
+    img = np.asarray(cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA), np.uint8)
     small = view.resized(out_hw)
-    depth = None
+    depth: FloatArray | None = None
     if depth_m is not None:
-        depth = cv2.resize(depth_m.astype(np.float32), (w, h), interpolation=cv2.INTER_NEAREST)
+        resized = cv2.resize(depth_m.astype(np.float32), (w, h), interpolation=cv2.INTER_NEAREST)
+        depth = np.asarray(resized, np.float64)
     rmask = np.zeros(out_hw, bool)
     if _finite(scene.q):
         rmask = robot_mask(small, robot_capsules(scene.q, scene.T_world_base))  # type: ignore[arg-type]

@@ -43,7 +43,7 @@ def robot_capsules(q: FloatArray, T_world_base: FloatArray) -> list[Segment]:
     out = []
     for c in LINK_CAPSULES:
         T = T_world_base @ frames[c.frame]
-        out.append((_transform(T, c.p0), _transform(T, c.p1), c.radius))
+        out.append((_transform(T, np.asarray(c.p0)), _transform(T, np.asarray(c.p1)), c.radius))
     return out
 
 
