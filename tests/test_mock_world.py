@@ -14,7 +14,7 @@ from hal.mock.hand import pinch_pose
 from hal.mock.replay import replay_human_episode
 from hal.mock.tasks import success
 from hal.mock.world import MockWorld, WorldConfig
-from hal.types import HAND_JOINT_NAMES
+from hal.types import HAND_JOINT_NAMES, Feedback, FeedbackState
 
 
 def _run(world: MockWorld, limit_s: float = 60.0) -> list:
@@ -71,14 +71,14 @@ def test_operator_realigns_to_held_pose():
     world = MockWorld(WorldConfig(seed=2))
     world.step(2.5)
     held = pinch_pose(world.headset_sample().T_wrist)
-    world.operator.on_feedback({"state": "infeasible"})
+    world.operator.on_feedback(Feedback(FeedbackState.INFEASIBLE))
     world.step(0.3)
-    world.operator.on_feedback({"state": "awaiting_realign", "held_T_world_tcp": held})
+    world.operator.on_feedback(Feedback(FeedbackState.AWAITING_REALIGN, held_T_track_tcp=held))
     world.step(2.0)
     now = pinch_pose(world.headset_sample().T_wrist)
     assert np.linalg.norm(now[:3, 3] - held[:3, 3]) < 0.01
     assert world.operator.phase == "realign"  # waits for tracking
-    world.operator.on_feedback({"state": "tracking"})
+    world.operator.on_feedback(Feedback(FeedbackState.TRACKING))
     world.step(0.5)
     assert world.operator.phase != "realign"
     _run(world)
@@ -189,8 +189,8 @@ def test_a_motion_failing_again_and_again_bows_towards_the_body_only_once():
     bulge0, speed0 = move.bulge.copy(), move.speed_factor
     for k in range(1, 6):
         op._current = move  # the same motion, resumed, fails again
-        op.on_feedback({"state": "awaiting_realign",
-                        "held_T_world_tcp": pinch_pose(world.headset_sample().T_wrist)})
+        held = pinch_pose(world.headset_sample().T_wrist)
+        op.on_feedback(Feedback(FeedbackState.AWAITING_REALIGN, held_T_track_tcp=held))
         assert op.phase == "realign" and op._queue[0] is move and move.retries == k
         if k == 2:
             np.testing.assert_allclose(move.bulge, bulge0 + np.array([-0.04, 0.0, 0.0]))

@@ -5,15 +5,22 @@ per-episode variation in speed, path and hand orientation; presses Y on the left
 start the recording and X to end it. With configurable probabilities it moves too fast (a carry
 faster than the UR3e can follow) or skims too close to the table, so feasibility is exercised.
 It reacts to feasibility feedback like a person: when the robot stops tracking it goes back to the
-held pose slowly, waits until tracking resumes, and then carries on more carefully.
+held pose slowly, waits until tracking resumes, and then carries on more carefully. A take that
+keeps failing is given up: after ``abandon_after_s`` of world time not tracking (infeasible,
+awaiting realign or stale, summed over the take) the hand goes back to rest, X ends the recording
+if one was started, and the operator is done (``abandoned``), so whoever runs the world starts the
+next take whatever the console answers.
 """
 
 from __future__ import annotations
 
 from collections import deque
+from functools import partial
 
 import numpy as np
 
+from core.kinematics import fk
+from core.robot import DEFAULT_TCP
 from hal.mock.geometry import pose, rot_z
 from hal.mock.hand import APERTURE_MAX, T_PINCH_WRIST
 from hal.mock.motion import Stroke
@@ -23,12 +30,12 @@ from hal.mock.operator_plan import (
     Move,
     OperatorStyle,
     TaskPlanner,
-    WorldView,
+    VisibleWorld,
     rest_pose,
 )
-from hal.types import ControllerState, FloatArray
+from hal.types import ControllerState, Feedback, FeedbackState, FloatArray, RecordingState
 
-__all__ = ["OperatorStyle", "ScriptedOperator", "WorldView"]
+__all__ = ["OperatorStyle", "TaskOperator", "VisibleWorld"]
 
 #: Where the operator stands (feet below the head) and their head height above the table [m].
 BODY_XY = (-0.56, -0.06)
@@ -37,25 +44,33 @@ SHOULDER_OFFSET = np.array([0.04, -0.19, -0.27])  # right shoulder from the head
 UPPER_ARM, FOREARM = 0.30, 0.27
 #: How long a person takes to notice the robot turned red and react [s].
 REACTION_S = 0.3
+#: World time [s] a take may spend not tracking, summed, before the operator gives up on it.
+ABANDON_AFTER_S = 15.0
+#: After a realign, how long [s] the operator holds still at the held pose for tracking to resume.
+REALIGN_WAIT_S = 3.0
 
 
-class ScriptedOperator:
+class TaskOperator:
     """Drives the pinch pose, hand aperture, head and controller over world time.
 
     Advance with ``step(t_s)`` (absolute world time [s]); read ``T_world_pinch``, ``T_world_wrist``,
     ``aperture``, ``T_world_head``, ``controller``, ``arm_points()``. ``done`` turns True once X
-    was pressed and released.
+    was pressed and released, or the take was abandoned (``abandoned``; X pressed first when a
+    recording was started).
     """
 
     def __init__(
         self,
         task: str,
-        world: WorldView,
+        world: VisibleWorld,
         rng: np.random.Generator,
         p_too_fast: float = 0.1,
         p_too_low: float = 0.1,
+        abandon_after_s: float = ABANDON_AFTER_S,
     ) -> None:
         self.task = task
+        #: World time [s] not tracking, summed over the take, after which the take is given up.
+        self.abandon_after_s = abandon_after_s
         self._world = world
         self._rng = rng
         self.style = OperatorStyle(
@@ -68,14 +83,18 @@ class ScriptedOperator:
         self.aperture = OPEN
         self.controller = ControllerState()
         self.done = False
+        self.abandoned = False
         self.recording_started = False
         self.realign_count = 0
+        #: World time [s] this take spent with the feedback not tracking (see ABANDON_AFTER_S).
+        self.not_tracking_s = 0.0
         self._gaze = REST_PINCH_XYZ.copy()
         self._t_s = 0.0
         self._tremor_phase = rng.uniform(0, 2 * np.pi, 3)
         self._queue: deque[Move] = deque(TaskPlanner(task, world, rng, self.style).plan())
         self._current: Move | None = None
-        self._feedback_state = "tracking"
+        self._feedback_state = FeedbackState.TRACKING
+        self._recording = RecordingState.IDLE
         self._last_tracking_pose = self.T_world_pinch.copy()
         self._waiting_for_tracking_until: float | None = None
         self._careful = 1.0
@@ -84,37 +103,41 @@ class ScriptedOperator:
         self._gaze_target: FloatArray = REST_PINCH_XYZ.copy()
 
     # ------------------------------------------------------------- feedback
-    def on_feedback(self, feedback: dict[str, object]) -> None:
+    def on_feedback(self, feedback: Feedback) -> None:
         """React to the session's feasibility feedback like a person watching the overlay.
 
-        Keys read: ``state`` ('tracking' | 'infeasible' | 'awaiting_realign', any case, or an enum
-        with such a value) and optionally ``held_T_world_tcp`` (4x4, the pose the robot stopped at,
-        in the headset tracking frame = world). Without it the operator goes back to where its
-        hand was at the last 'tracking' feedback, which is where the robot stopped.
+        Every FeedbackState is understood. Not tracking, the operator goes back to where the robot
+        holds its TCP, in the headset's track frame (= world for the mock headset):
+        ``held_T_track_tcp`` when given, else the TCP drawn at ``q`` on the base at
+        ``T_track_base`` (the default TCP, as the session engine uses), else where its own hand
+        was at the last ``tracking`` feedback. ``stale`` (the console lost the link) shows no
+        robot to go back to: the operator carries on, and the time counts towards giving up.
         """
-        raw = feedback.get("state", "tracking")
-        state = str(getattr(raw, "value", raw)).lower()
-        if state not in ("tracking", "infeasible", "awaiting_realign"):
-            raise ValueError(
-                f"feedback state {state!r}: valid choices: tracking, infeasible, awaiting_realign"
-            )
-        held = feedback.get("held_T_world_tcp")
-        T_held = None if held is None else np.asarray(held, dtype=np.float64)
-        if T_held is not None and T_held.shape != (4, 4):
-            raise ValueError(f"feedback held_T_world_tcp must be 4x4, got {T_held.shape}")
-        if state == "tracking":
+        state = feedback.state
+        self._recording = feedback.recording
+        self._feedback_state = state
+        if self.abandoned:
+            return
+        if state is FeedbackState.TRACKING:
             self._last_tracking_pose = self.T_world_pinch.copy()
             self._waiting_for_tracking_until = None
             self._red_since_s = None
-        elif not self._realigning:
+        elif state is not FeedbackState.STALE and not self._realigning:
             # a person notices the red robot after a reaction time, or at once when told to
             # come back; either way they return to where it stopped
             if self._red_since_s is None:
                 self._red_since_s = self._t_s
             noticed = self._t_s - self._red_since_s >= REACTION_S
-            if state == "awaiting_realign" or noticed:
-                self._start_realign(T_held if T_held is not None else self._last_tracking_pose)
-        self._feedback_state = state
+            if state is FeedbackState.AWAITING_REALIGN or noticed:
+                self._start_realign(self._held_pose(feedback))
+
+    def _held_pose(self, feedback: Feedback) -> FloatArray:
+        """Where the robot holds its TCP (track = world frame, 4x4 [m]); see on_feedback."""
+        if feedback.held_T_track_tcp is not None:
+            return np.array(feedback.held_T_track_tcp, dtype=np.float64)
+        if feedback.q is not None and feedback.T_track_base is not None:
+            return np.asarray(feedback.T_track_base, dtype=np.float64) @ fk(feedback.q, DEFAULT_TCP)
+        return self._last_tracking_pose.copy()
 
     @property
     def _realigning(self) -> bool:
@@ -147,10 +170,26 @@ class ScriptedOperator:
         self._current = None
         self._begin(self._queue.popleft(), self._t_s)
 
+    def _abandon(self) -> None:
+        """Give up on this take: hand back to rest (opening it), X if recording, then done."""
+        self.abandoned = True
+        rest = partial(rest_pose, self.style)
+        moves = [Move("abandon", rest, OPEN, min_duration_s=0.6, hold_s=0.3)]
+        if self.recording_started or self._recording is not RecordingState.IDLE:
+            moves.append(Move("press-x", rest, OPEN, hold_s=0.25, press="x"))
+        self._queue = deque(moves)
+        self._waiting_for_tracking_until = None
+        self._move_end_s = self._t_s
+        self._begin(self._queue.popleft(), self._t_s)
+
     # ----------------------------------------------------------------- time
     def step(self, t_s: float) -> None:
         """Advance to absolute world time ``t_s`` [s] (non-decreasing)."""
+        if self._feedback_state is not FeedbackState.TRACKING and not self.done:
+            self.not_tracking_s += max(t_s - self._t_s, 0.0)
         self._t_s = t_s
+        if not self.abandoned and self.not_tracking_s > self.abandon_after_s:
+            self._abandon()
         while not self.done:
             if self._current is None:
                 if not self._queue:
@@ -179,11 +218,11 @@ class ScriptedOperator:
         self._track_gaze()
 
     def _holding_for_tracking(self, m: Move, t_s: float) -> bool:
-        """After a realign, wait (up to 3 s) until feedback says tracking again."""
-        if m.label != "realign" or self._feedback_state == "tracking":
+        """After a realign, wait (up to REALIGN_WAIT_S) until feedback says tracking again."""
+        if m.label != "realign" or self._feedback_state is FeedbackState.TRACKING:
             return False
         if self._waiting_for_tracking_until is None:
-            self._waiting_for_tracking_until = t_s + 3.0
+            self._waiting_for_tracking_until = t_s + REALIGN_WAIT_S
         return t_s < self._waiting_for_tracking_until
 
     def _begin(self, m: Move, t_s: float) -> None:

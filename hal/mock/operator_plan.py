@@ -26,7 +26,7 @@ REST_PINCH_XYZ = np.array([-0.17, -0.04, 0.17])
 OPEN = 0.085
 
 
-class WorldView(Protocol):
+class VisibleWorld(Protocol):
     """What the operator can see of the world (a person looks at the objects)."""
 
     def object_pose(self, name: str) -> FloatArray: ...
@@ -76,7 +76,7 @@ class TaskPlanner:
     """Builds the list of moves for one episode of ``task``."""
 
     def __init__(
-        self, task: str, world: WorldView, rng: np.random.Generator, style: OperatorStyle
+        self, task: str, world: VisibleWorld, rng: np.random.Generator, style: OperatorStyle
     ) -> None:
         self.task = task
         self._world = world

@@ -22,7 +22,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from core.environment import Environment
-from core.feasibility import FeasibilityConfig, FeasibilityMonitor, FeasibilityState
+from core.feasibility import (
+    FeasibilityConfig,
+    FeasibilityMonitor,
+    FeasibilityState,
+    StepResult,
+)
 from core.gripper import GripperMapper
 from core.ik import ik_solutions, start_solution
 from core.kinematics import fk
@@ -32,7 +37,7 @@ from hal.mock.hand import aperture_of, pinch_pose
 from hal.mock.robot import MockRobot
 from hal.mock.scene import TABLE_HALF
 from hal.mock.world import MockWorld, WorldConfig
-from hal.types import FloatArray, HeadsetSample
+from hal.types import Feedback, FeedbackState, FloatArray, HeadsetSample, RecordingState
 
 #: Gripper command from the thumb–index distance [m]: close below, open above (hysteresis); the
 #: same thresholds as the session engine's default, so the replay grasps where a recording would.
@@ -63,7 +68,9 @@ class RecordedEpisode:
 
 
 @dataclass(frozen=True)
-class ReplayResult:
+class HumanReplayResult:
+    """One scripted human episode replayed on the mock robot (see the module doc)."""
+
     task: str
     seed: int
     human_success: bool
@@ -107,7 +114,8 @@ def record_human_episode(seed: int, task: str) -> RecordedEpisode:
     """Run the scripted operator under a feasibility monitor; keep the recordable samples."""
     world = MockWorld(WorldConfig(task=task, seed=seed, depth_noise=False))
     monitor = FeasibilityMonitor(config=FeasibilityConfig(environment_margin=ENV_MARGIN_M))
-    monitor.set_environment(table_environment(world.T_world_base))
+    T_world_base = world.T_world_base  # the mock headset's track frame is the world
+    monitor.set_environment(table_environment(T_world_base))
     ep = RecordedEpisode(task, seed)
     period = 1.0 / world.config.headset_rate_hz
     grip = GripperMapper.from_thresholds_m(PINCH_CLOSE_M, PINCH_OPEN_M)
@@ -128,10 +136,7 @@ def record_human_episode(seed: int, task: str) -> RecordedEpisode:
             started = True
         res = monitor.step(T, sample.t_ns)
         ep.infeasible_events += sum(e.to_state is FeasibilityState.INFEASIBLE for e in res.events)
-        feedback: dict[str, object] = {"state": res.state.value, "reason": res.reason}
-        if res.state is not FeasibilityState.TRACKING:
-            feedback["held_T_world_tcp"] = world.T_world_base @ fk(res.q, DEFAULT_TCP)
-        world.operator.on_feedback(feedback)
+        world.operator.on_feedback(_feedback(res, T_world_base, world.operator.recording_started))
         closed = grip.update(aperture_of(sample.hand_joints)).closed
         if world.operator.recording_started and res.recording_allowed:
             ep.t_s.append(sample.t_ns * 1e-9)
@@ -140,6 +145,19 @@ def record_human_episode(seed: int, task: str) -> RecordedEpisode:
     ep.human_success = world.success()
     ep.realigns = world.operator.realign_count
     return ep
+
+
+def _feedback(res: StepResult, T_world_base: FloatArray, recording: bool) -> Feedback:
+    """What a live session answers after ``res``, with the held TCP pose spelled out."""
+    tracking = res.state is FeasibilityState.TRACKING
+    return Feedback(
+        state=FeedbackState(res.state.value),
+        q=res.q,
+        reason=None if res.reason is None else res.reason.value,
+        recording=RecordingState.RECORDING if recording else RecordingState.IDLE,
+        T_track_base=T_world_base,
+        held_T_track_tcp=None if tracking else T_world_base @ fk(res.q, DEFAULT_TCP),
+    )
 
 
 def replay_on_robot(ep: RecordedEpisode) -> tuple[bool, bool]:
@@ -177,11 +195,11 @@ def _settle_at(robot: MockRobot, world: MockWorld, q: FloatArray) -> None:
         robot.servo_j(q)
 
 
-def replay_human_episode(seed: int, task: str) -> ReplayResult:
+def replay_human_episode(seed: int, task: str) -> HumanReplayResult:
     """Record a scripted human episode and replay it on the mock robot (see module doc)."""
     ep = record_human_episode(seed, task)
     ok, stopped = replay_on_robot(ep)
-    return ReplayResult(task, seed, ep.human_success, ok, len(ep.q), ep.realigns,
+    return HumanReplayResult(task, seed, ep.human_success, ok, len(ep.q), ep.realigns,
                         ep.infeasible_events, stopped)  # fmt: skip
 
 

@@ -28,7 +28,7 @@ from hal.mock.objects import (
     grasp_width,
     pinch_in_grasp_region,
 )
-from hal.mock.operator import ScriptedOperator
+from hal.mock.operator import TaskOperator
 from hal.mock.physics import release, step_fall
 from hal.mock.robot_sim import RobotSim
 from hal.mock.scene import (
@@ -88,7 +88,7 @@ class MockWorld:
             self.T_world_base = random_base(rng, cfg.base_jitter_m, cfg.base_jitter_deg)
             self.T_world_cam = external_camera_pose(rng, 0.01)
             self.robot_sim = RobotSim(self.T_world_base)
-            self.operator = ScriptedOperator(cfg.task, self, rng, cfg.p_too_fast, cfg.p_too_low)
+            self.operator = TaskOperator(cfg.task, self, rng, cfg.p_too_fast, cfg.p_too_low)
             self.show_robot = cfg.robot_visible
             self.show_operator = cfg.mode == "human"
             self._t0_ns = time.monotonic_ns() if cfg.realtime else 1_000_000_000
