@@ -3,18 +3,31 @@
 ``read_latest(max_age_s)`` returns the newest item, raising DeviceTimeoutError when none newer
 than ``max_age_s`` seconds exists (after waiting up to that long), DeviceNotConnectedError when
 the device is not connected.
+
+Optional capabilities are methods with a default here (``HeadsetLink.read_next``,
+``HeadsetLink.link_status``), never probed with ``getattr``. ``SimWorld`` is what a session may
+ask of a simulated world.
 """
 
 from __future__ import annotations
 
 import abc
+import time
 from types import TracebackType
-from typing import Self
+from typing import Protocol, Self
 
 import numpy as np
 
-from hal.errors import DeviceAlreadyConnectedError, DeviceNotConnectedError
-from hal.types import EgocentricImage, FloatArray, HeadsetSample, RgbdFrame, RobotState
+from hal.errors import DeviceAlreadyConnectedError, DeviceNotConnectedError, DeviceTimeoutError
+from hal.types import (
+    EgocentricImage,
+    Feedback,
+    FloatArray,
+    HeadsetSample,
+    LinkStatus,
+    RgbdFrame,
+    RobotState,
+)
 
 
 class Device(abc.ABC):
@@ -71,23 +84,86 @@ class HeadsetLink(Device):
     """Stream of right-hand/head/controller samples from the headset; feedback goes back to it."""
 
     name = "headset"
+    #: read_next's default: a sample older than this [s] is not handed out
+    next_max_age_s = 0.15
+
+    def connect(self) -> None:
+        self._handed_t_ns: int | None = None  # read_next's default: newest t_ns handed out
+        super().connect()
 
     @abc.abstractmethod
     def read_latest(self, max_age_s: float = 0.1) -> HeadsetSample:
         """Newest sample (latest wins; older unread samples are dropped, never queued)."""
+
+    def read_next(self, timeout_s: float = 0.1) -> HeadsetSample | None:
+        """The newest sample not handed out by ``read_next`` before, waiting up to ``timeout_s``
+        [s] for one; None when none came. Keyed on ``t_ns`` (console receipt time), not ``seq``:
+        a headset restarts seq when its page reloads. This default polls ``read_latest``; a link
+        that can wait for its next sample overrides it."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            try:
+                sample: HeadsetSample | None = self.read_latest(self.next_max_age_s)
+            except DeviceTimeoutError:
+                sample = None
+            handed = self._handed_t_ns
+            if sample is not None and (handed is None or sample.t_ns > handed):
+                self._handed_t_ns = sample.t_ns
+                return sample
+            if time.monotonic() >= deadline:
+                return None
+            time.sleep(0.002)
 
     @abc.abstractmethod
     def read_image(self, max_age_s: float = 0.5) -> EgocentricImage | None:
         """Newest egocentric JPEG frame, or None when the headset sends none."""
 
     @abc.abstractmethod
-    def send_feedback(self, feedback: dict[str, object]) -> None:
+    def send_feedback(self, feedback: Feedback) -> None:
         """Send feedback for the last sample (robot q, state, reason, solution k/n, recording)."""
+
+    def clock_ns(self) -> int:
+        """Now on the clock samples' ``t_ns`` are stamped on [ns] (default: console monotonic)."""
+        return time.monotonic_ns()
+
+    def link_status(self) -> LinkStatus:
+        """Connected / stale; rate and round trip where the link measures them (default: not)."""
+        return LinkStatus(connected=self.is_connected, stale=self.stale)
 
     @property
     @abc.abstractmethod
     def stale(self) -> bool:
         """True when no sample arrived for longer than the link's stale threshold (150 ms)."""
+
+
+class SimWorld(Protocol):
+    """What a session may ask of a simulated world (``hal.mock.world.MockWorld``). Its truth
+    stands in for calibration: each world (a ``generation``, one per ``reset``) has its own
+    robot base and camera pose in the headset's track frame [m]."""
+
+    T_world_base: FloatArray
+    T_world_cam: FloatArray
+
+    @property
+    def generation(self) -> int:
+        """How many times the world was (re)started; a new one means a new set-up."""
+
+    @property
+    def seed(self) -> int: ...
+
+    @property
+    def t_ns(self) -> int:
+        """World clock [ns] (stamps of the mock devices' samples and frames)."""
+
+    @property
+    def realtime(self) -> bool:
+        """True when a background thread advances the world; ``step`` otherwise."""
+
+    def step(self, dt_s: float) -> None:
+        """Advance simulated time by dt_s [s]."""
+
+    def describe(self) -> dict[str, object]:
+        """The world's settings and seed, stored with each episode recorded in it."""
 
 
 class RgbdCamera(Device):

@@ -3,21 +3,28 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from hal.base import HeadsetLink, RgbdCamera, RobotArm
 from hal.config import KINDS, HalConfig, device_class
 
+if TYPE_CHECKING:
+    from hal.mock.world import MockWorld
 
-@dataclass
+
+@dataclass(frozen=True)
 class Devices:
-    """The three devices of a session, not yet connected; ``world`` is the shared MockWorld
-    when any backend is mock, else None."""
+    """The devices of a session, not yet connected: a headset always; camera and robot where
+    the session has them; ``world`` is the shared MockWorld when any backend is mock."""
 
     headset: HeadsetLink
-    camera: RgbdCamera
-    robot: RobotArm
-    world: Any = None
+    camera: RgbdCamera | None = None
+    robot: RobotArm | None = None
+    world: MockWorld | None = None
+
+    def present(self) -> list[HeadsetLink | RgbdCamera | RobotArm]:
+        """The devices there are, headset first."""
+        return [d for d in (self.headset, self.camera, self.robot) if d is not None]
 
 
 def build_devices(hal_config: HalConfig) -> Devices:

@@ -162,27 +162,64 @@ class RecordingState(enum.StrEnum):
     PAUSED = "paused"
 
 
+def _enum_value(cls: type[enum.StrEnum], field_name: str, value: str) -> enum.StrEnum:
+    try:
+        return cls(value)
+    except ValueError:
+        valid = ", ".join(m.value for m in cls)
+        raise ValueError(f"Feedback.{field_name}={value!r}; valid: {valid}") from None
+
+
+def _finite_pose(field_name: str, value: object) -> FloatArray:
+    T = np.asarray(value, dtype=np.float64)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise ValueError(f"Feedback.{field_name} must be a finite 4x4 pose, got shape {T.shape}")
+    return T
+
+
 @dataclass(frozen=True, slots=True)
 class Feedback:
-    """Console → headset answer to a sample (docs/protocol.md "feedback").
+    """Console → headset answer to a sample (docs/protocol.md "feedback"); validated here.
 
     q: the virtual UR3e's 6 joint angles [rad] or None (draw nothing new); reason: why infeasible
     (a FeasibilityReason value) or None; solution_index: IK solution shown, 0-based, of
     n_solutions; T_track_base: robot base pose in the headset's ``track`` frame [m];
-    T_track_tcp_held: TCP pose the robot holds while the hand must come back to it, in ``track``
+    held_T_track_tcp: TCP pose the robot holds while the hand must come back to it, in ``track``
     [m]; gripper: opening in [0, 1] (1 = open); text: status line for the overlay (<= 256 chars).
+    ``state`` and ``recording`` accept their enum's string values too.
     """
 
     state: FeedbackState = FeedbackState.TRACKING
     q: FloatArray | None = None
     reason: str | None = None
     solution_index: int | None = None
-    n_solutions: int | None = None
+    n_solutions: int = 0
     recording: RecordingState = RecordingState.IDLE
     T_track_base: FloatArray | None = None
-    T_track_tcp_held: FloatArray | None = None
+    held_T_track_tcp: FloatArray | None = None  # noqa: N815 (frame names: T_a_b)
     gripper: float | None = None
     text: str | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "state", _enum_value(FeedbackState, "state", self.state))
+        object.__setattr__(self, "recording",
+                           _enum_value(RecordingState, "recording", self.recording))  # fmt: skip
+        if self.q is not None:
+            q = np.asarray(self.q, dtype=np.float64).reshape(-1)
+            if q.shape != (6,) or not np.all(np.isfinite(q)):
+                raise ValueError(f"Feedback.q must be 6 finite joint angles [rad], "
+                                 f"got {q.tolist()}")
+            object.__setattr__(self, "q", q)
+        n, k = int(self.n_solutions), self.solution_index
+        if n < 0 or (k is not None and not 0 <= int(k) < n):
+            raise ValueError(f"Feedback.solution_index={k} out of range for n_solutions={n}")
+        for name in ("T_track_base", "held_T_track_tcp"):
+            value = getattr(self, name)
+            if value is not None:
+                object.__setattr__(self, name, _finite_pose(name, value))
+        g = self.gripper
+        if g is not None and not (np.isfinite(g) and 0.0 <= float(g) <= 1.0):
+            raise ValueError(f"Feedback.gripper={g!r} must be in [0, 1]")
 
 
 @dataclass(frozen=True, slots=True)

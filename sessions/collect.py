@@ -4,17 +4,16 @@ call this."""
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
 
-from hal.config import config_from_dict, load_hal_config
-from hal.factory import build_devices
+from hal.config import load_hal_config
+from hal.factory import Devices
+from sessions.builder import live_config, session_devices
 from sessions.episode import MODALITIES, check_choice
-from sessions.live import LiveConfig, LiveSession
-from sessions.recorder import RecorderConfig
+from sessions.errors import RecordingError
+from sessions.live import LiveSession
 from sessions.store import EpisodeRecord, EpisodeStore
 
 
@@ -26,15 +25,6 @@ class CollectResult:
     record: EpisodeRecord
     human_success: bool | None
     wall_s: float
-
-
-def _devices(hal_config: str | None, task: str, seed: int, realtime: bool, images: bool) -> Any:
-    hc = load_hal_config(hal_config)
-    hc.world = {**hc.world, "task": task, "seed": seed, "realtime": realtime}
-    if not images and getattr(hc.headset, "type", "") == "mock":
-        hc.headset = config_from_dict("headset", {**dataclasses.asdict(hc.headset),
-                                                  "image_period_s": 0})  # fmt: skip
-    return build_devices(hc)
 
 
 def record_episodes(
@@ -59,10 +49,11 @@ def record_episodes(
     check_choice("modality", modality, MODALITIES)
     if n < 1:
         raise ValueError(f"--episodes must be >= 1, got {n}")
-    devices = _devices(hal_config, task, seed, realtime, images)
+    devices = session_devices(load_hal_config(hal_config), task=task, seed=seed,
+                              realtime=realtime, images=images)  # fmt: skip
     store = EpisodeStore(data_dir)
     results: list[CollectResult] = []
-    for dev in (devices.headset, devices.camera, devices.robot):
+    for dev in devices.present():
         dev.connect()
     try:
         for i in range(n):
@@ -73,14 +64,14 @@ def record_episodes(
     finally:
         if devices.world is not None:
             devices.world.stop()
-        for dev in (devices.headset, devices.camera, devices.robot):
+        for dev in devices.present():
             if dev.is_connected:
                 dev.disconnect()
         store.close()
     return results
 
 
-def reset_mock_episode(devices: Any, seed: int) -> None:
+def reset_mock_episode(devices: Devices, seed: int) -> None:
     """Start episode ``seed`` on the shared mock world and reconnect its devices.
 
     ``MockWorld.reset`` restarts the world clock, but the mock camera (and the headset's
@@ -90,44 +81,46 @@ def reset_mock_episode(devices: Any, seed: int) -> None:
     caches; it stays needed until the mock devices notice a reset themselves.
     """
     world = devices.world
+    if world is None:
+        raise ValueError("reset_mock_episode: the devices have no mock world")
     world.stop()
     world.reset(seed)
-    for dev in (devices.headset, devices.camera, devices.robot):
-        if dev is not None:
-            dev.disconnect()
-            dev.connect()
+    for dev in devices.present():
+        dev.disconnect()
+        dev.connect()
 
 
-def _one(devices: Any, store: EpisodeStore, task: str, modality: str, seed: int, realtime: bool,
-         operator: str, max_episode_s: float) -> CollectResult:  # fmt: skip
+def _one(devices: Devices, store: EpisodeStore, task: str, modality: str, seed: int,
+         realtime: bool, operator: str, max_episode_s: float) -> CollectResult:  # fmt: skip
     world = devices.world
     if world is not None:
         reset_mock_episode(devices, seed)
-    config = LiveConfig(
-        modality=modality, task=task, operator=operator, data_dir=str(store.root),
-        # each mock episode has its own randomised base pose: that is its calibration
-        T_track_base=None if world is None else world.T_world_base,
-        max_episode_s=max_episode_s,
-        recorder=RecorderConfig(block_when_full=not realtime),
-    )  # fmt: skip
+    config = live_config(task=task, modality=modality, operator=operator,
+                         data_dir=str(store.root), realtime=realtime,
+                         max_episode_s=max_episode_s)  # fmt: skip
     session = LiveSession(devices, config, store=store)
+    limit_s = max_episode_s + 30.0
     t0 = time.monotonic()
     if realtime:
         if world is not None:
             world.start()
         session.start()
-        while not session.finished and time.monotonic() - t0 < max_episode_s + 30.0:
+        while (not session.finished and session.status().error is None
+               and time.monotonic() - t0 < limit_s):  # fmt: skip
             time.sleep(0.05)
         session.stop()
     else:
-        deadline = (world.t_ns if world is not None else 0) + int((max_episode_s + 30.0) * 1e9)
-        while not session.finished and session._clock() < deadline:
+        deadline = session.clock() + int(limit_s * 1e9)
+        while not session.finished and session.clock() < deadline:
             session.tick()
             if world is not None and world.operator.done and session.capture is None:
                 break
     session.stop_recording(reason="collection ended")
     if not session.finished:
-        raise RuntimeError(f"no episode was recorded within {max_episode_s + 30.0:.0f} s "
+        error = session.status().error
+        if error is not None:
+            raise RecordingError(error)
+        raise RuntimeError(f"no episode was recorded within {limit_s:.0f} s "
                            "(did the operator press Y?)")  # fmt: skip
     record = session.finished[0]
     human = None

@@ -1,8 +1,7 @@
-"""Session events published to the UI: a thread-safe fan-out to queues and callbacks.
+"""Session events published to the UI, one frozen dataclass per kind, and a thread-safe fan-out.
 
-Kinds: ``state`` (feasibility state change), ``solution`` (IK solution switched), ``calibration``
-(robot base moved / world frame set), ``link`` (headset link healthy/stale), ``recording``
-(started, paused, resumed, stopped), ``recorder_error``, ``drops``, ``error``.
+Every event has ``t_ns`` [ns] on the session's clock. Front ends match on the class
+(``isinstance`` or ``match``), never on a string kind.
 """
 
 from __future__ import annotations
@@ -10,17 +9,117 @@ from __future__ import annotations
 import queue
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass
+
+from hal.types import FloatArray
 
 
 @dataclass(frozen=True, slots=True)
 class SessionEvent:
-    """Something the operator should know about, at t_ns [ns] (session monotonic clock)."""
+    """Base of every event: something the operator should know about, at t_ns [ns]."""
 
     t_ns: int
-    kind: str
-    data: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, slots=True)
+class StateChanged(SessionEvent):
+    """The feasibility state changed (``tracking`` | ``infeasible`` | ``awaiting_realign``);
+    reason: why not tracking (a FeasibilityReason value, ``hand_lost``), or None."""
+
+    from_state: str
+    to_state: str
+    reason: str | None
+
+
+@dataclass(frozen=True, slots=True)
+class SolutionChanged(SessionEvent):
+    """The operator switched IK solution: index (0-based) of n for the same TCP pose."""
+
+    index: int
+    n: int
+
+
+@dataclass(frozen=True, slots=True)
+class WorldFrameSet(SessionEvent):
+    """``world`` fixed from the first head pose: T_track_world [m]."""
+
+    T_track_world: FloatArray
+
+
+@dataclass(frozen=True, slots=True)
+class BaseMoved(SessionEvent):
+    """The operator jogged the robot base: its new pose T_world_base [m]."""
+
+    T_world_base: FloatArray
+
+
+@dataclass(frozen=True, slots=True)
+class WorldRestarted(SessionEvent):
+    """The simulated world restarted (a new set-up): the session took its base and camera as
+    the calibration of the episodes recorded from now on. seed: the new world's seed."""
+
+    seed: int
+
+
+@dataclass(frozen=True, slots=True)
+class LinkChanged(SessionEvent):
+    """The headset link went stale (healthy False) or came back."""
+
+    healthy: bool
+
+
+@dataclass(frozen=True, slots=True)
+class RecordingStarted(SessionEvent):
+    episode_id: str
+
+
+@dataclass(frozen=True, slots=True)
+class RecordingPaused(SessionEvent):
+    """Recording paused; reason: what stopped it (``infeasible:...``, ``stale``, ``hand_lost``)."""
+
+    episode_id: str
+    reason: str
+
+
+@dataclass(frozen=True, slots=True)
+class RecordingResumed(SessionEvent):
+    episode_id: str
+
+
+@dataclass(frozen=True, slots=True)
+class RecordingStopped(SessionEvent):
+    """An episode ended. status: its index row's status (``ok``, ``error``...); frames: grid
+    samples written; missed_steps: grid steps that passed with no sample (counted as drops);
+    achieved_rate_hz: frames per second of unpaused recording; error: why it failed, or None."""
+
+    episode_id: str
+    status: str
+    frames: int
+    duration_s: float
+    missed_steps: int
+    achieved_rate_hz: float | None
+    error: str | None
+
+
+@dataclass(frozen=True, slots=True)
+class RecorderFailed(SessionEvent):
+    """The recorder stopped (disk full, write error); message says what was kept."""
+
+    message: str
+
+
+@dataclass(frozen=True, slots=True)
+class SamplesDropped(SessionEvent):
+    """The recorder's queue was full: total samples dropped in this episode so far."""
+
+    total: int
+
+
+@dataclass(frozen=True, slots=True)
+class SessionFailed(SessionEvent):
+    """A device or input error in the real-time loop; the loop goes on."""
+
+    message: str
 
 
 class EventBus:

@@ -9,8 +9,14 @@ solutions, grip + joystick moves the base (kept per collection set), Y starts an
 recording. Recording pauses while the robot is infeasible, awaiting realignment, the hand is lost
 or the link is stale, and resumes when tracking again; pauses are marked in the episode.
 
-Drive it step by step (``tick()`` advances a mock world by ``sim_dt_s`` and processes one sample,
-as fast as the CPU allows) or in real time in a thread (``start()`` / ``stop()``).
+Drive it step by step (``tick()`` advances a stepped simulated world by ``sim_dt_s`` and
+processes one sample, as fast as the CPU allows) or in real time in a thread (``start()`` /
+``stop()``). Front ends read ``status()`` (a frozen snapshot), subscribe to ``events`` (one
+dataclass per kind, ``sessions.events``) and add controller input with ``inject_controller``.
+
+With a simulated world (``hal.base.SimWorld``) its truth is the calibration: each world the
+session sees (a new ``generation`` after a restart) brings its own base and camera, and the
+session starts afresh on it (world frame, tracker, recording grid), as a new session would.
 """
 
 from __future__ import annotations
@@ -18,20 +24,51 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import threading
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, cast
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from core.kinematics import fk
+from core.poses import invert
+from hal.base import SimWorld
 from hal.errors import DeviceError, DeviceTimeoutError
-from hal.types import INDEX_TIP, THUMB_TIP, FloatArray, HeadsetSample, RgbdFrame
+from hal.factory import Devices
+from hal.types import (
+    INDEX_TIP,
+    THUMB_TIP,
+    ControllerState,
+    EgocentricImage,
+    Feedback,
+    FeedbackState,
+    FloatArray,
+    HeadsetSample,
+    LinkStatus,
+    RecordingState,
+    RgbdFrame,
+)
 from sessions.base_calibration import load_base, save_base
 from sessions.capture import EpisodeCapture
-from sessions.controls import ControllerEdges, Gestures
+from sessions.controls import ControllerEdges, ControllerInjection, Gestures
 from sessions.episode import MODALITIES, Calibration, check_choice
-from sessions.events import EventBus, SessionEvent
+from sessions.errors import RecordingError
+from sessions.events import (
+    BaseMoved,
+    EventBus,
+    LinkChanged,
+    RecorderFailed,
+    RecordingPaused,
+    RecordingResumed,
+    RecordingStarted,
+    RecordingStopped,
+    SamplesDropped,
+    SessionFailed,
+    SolutionChanged,
+    StateChanged,
+    WorldFrameSet,
+    WorldRestarted,
+)
 from sessions.operator_mask import held_capsule, operator_capsules, to_frame
 from sessions.recorder import (
     GripperSample,
@@ -44,6 +81,9 @@ from sessions.recorder import (
 from sessions.store import EpisodeRecord, EpisodeStore
 from sessions.tracking import Tracker, TrackResult, make_tracker
 
+if TYPE_CHECKING:
+    from core.feasibility import FeasibilityEvent
+
 
 @dataclass(frozen=True)
 class LiveConfig:
@@ -51,9 +91,10 @@ class LiveConfig:
 
     modality: robot | hand | teleop | rollout. rate_hz: recording grid [Hz]. T_wrist_tcp: TCP
     target in the wrist frame (None: the default hand-to-gripper offset). T_track_cam: external
-    camera (optical frame) in the headset's tracking frame (None: the mock world's, else unknown:
-    no environment model). T_track_base: initial robot base (None: the collection set's stored
-    calibration, else the mock world's, else 0.5 m ahead of the first head pose on the table).
+    camera (optical frame) in the headset's tracking frame (None: each simulated world's, else
+    unknown: no environment model). T_track_base: robot base for the whole session (None: each
+    simulated world's, else the collection set's stored calibration, else 0.5 m ahead of the
+    first head pose on the table).
     sim_dt_s: world step of one ``tick`` [s]; camera_period_s: how often ``tick`` reads the camera
     [s]; stale_s: link stale after this long without a sample [s]; jog_speed [m/s] and
     jog_yaw_rate [rad/s] at full joystick; max_episode_s: stop a recording after this long;
@@ -62,8 +103,8 @@ class LiveConfig:
     environment_margin_m: clearance to the depth cloud counted as a collision [m]; scene_prior:
     remember the scene behind the operator's hand and arm (``sessions.scene_prior``);
     table_z_m: z of the table top in the robot base frame [m], from calibration: the robot's links
-    are kept above it even where objects hide the table from the camera (None: the mock world's
-    table when the devices include one, else no table plane).
+    are kept above it even where objects hide the table from the camera (None: the simulated
+    world's table when there is one, else no table plane).
     """
 
     modality: str = "robot"
@@ -101,50 +142,102 @@ class LiveConfig:
 
 
 @dataclass(frozen=True)
-class TickResult:
-    """What one processed sample produced: the feedback sent and the recorder's view of it."""
+class ProcessedSample:
+    """What one processed sample (or a stale poll) produced: the feedback sent and whether a
+    grid sample was submitted to the recorder."""
 
     t_ns: int
-    feedback: dict[str, Any]
+    feedback: Feedback
     recorded: bool
     stale: bool
 
 
-def _inv(T: FloatArray) -> FloatArray:
-    out = np.eye(4)
-    out[:3, :3] = T[:3, :3].T
-    out[:3, 3] = -T[:3, :3].T @ T[:3, 3]
-    return out
+@dataclass(frozen=True)
+class RecordingStatus:
+    """The episode in progress. frames: grid samples submitted; missed_steps: grid steps that
+    passed with no sample (each one a drop); achieved_rate_hz: frames per second of unpaused
+    recording (None before a second of it); elapsed_s: since the start [s, session clock]."""
+
+    episode_id: str
+    paused: bool
+    elapsed_s: float
+    frames: int
+    missed_steps: int
+    achieved_rate_hz: float | None
 
 
-def _offers_read_next(headset: Any) -> bool:
-    """Whether the headset's own class has ``read_next``. Looked up on the class: a wrapper that
-    forwards unknown attributes to a link (the console merges key presses into ``read_latest``)
-    would otherwise hand out the link's samples past its own ``read_latest``."""
-    return callable(getattr(type(headset), "read_next", None))
+@dataclass(frozen=True)
+class SessionStatus:
+    """A snapshot of the session for front ends (``LiveSession.status``).
+
+    state / reason: what the headset is told (``FeedbackState`` value; ``stale`` while the link
+    is); track: the last feasibility result (None before the first sample); feedback: the last
+    feedback sent; link: the headset link's own view; recording: the episode in progress or
+    None; T_world_base / T_world_cam [m]: the calibration now (None until the world frame is
+    set); episodes: episodes finished in this session; error: the last failure of the real-time
+    loop or the recorder (None: none); frame: the last camera frame; camera_frames: distinct
+    camera frames read so far; running: the real-time thread is alive."""
+
+    t_ns: int
+    state: str
+    reason: str | None
+    track: TrackResult | None
+    feedback: Feedback | None
+    link: LinkStatus
+    recording: RecordingStatus | None
+    T_world_base: FloatArray | None
+    T_world_cam: FloatArray | None
+    episodes: int
+    error: str | None
+    frame: RgbdFrame | None
+    camera_frames: int
+    running: bool
+
+
+def _recorder_payload(ev: FeasibilityEvent) -> dict[str, object]:
+    """A feasibility transition as the recorder's ``/feasibility`` message."""
+    return {"kind": "state", "from_state": ev.from_state.value, "to_state": ev.to_state.value,
+            "reason": None if ev.reason is None else ev.reason.value}  # fmt: skip
 
 
 class LiveSession:
-    """One live collection session over ``devices`` (``hal.factory.Devices``; camera, robot and
-    world may be None). clock: session time [ns] (default: the mock world's clock, else
-    ``time.monotonic_ns``). events: the EventBus the UI subscribes to. capture: the episode
-    being recorded, or None; finished: index rows of the episodes recorded so far.
+    """One live collection session over ``devices``. clock: session time [ns], the clock the
+    headset's sample stamps are on (default: ``HeadsetLink.clock_ns``). events: the EventBus
+    the UI subscribes to. finished: index rows of the episodes recorded so far.
     """
 
-    def __init__(self, devices: Any, config: LiveConfig | None = None,
-                 store: EpisodeStore | None = None, tracker: Tracker | None = None,
+    def __init__(self, devices: Devices, config: LiveConfig | None = None,
+                 store: EpisodeStore | None = None,
                  clock: Callable[[], int] | None = None) -> None:  # fmt: skip
         self.devices = devices
+        self.world: SimWorld | None = devices.world
         self.config = config or LiveConfig()
         self.store = store or EpisodeStore(self.config.data_dir)
         self.root = self.store.root
+        self.clock = clock or devices.headset.clock_ns
         self.events = EventBus()
-        self.tracker = tracker or make_tracker(self.config.modality, self.config.gripper_close_m,
-                                               self.config.gripper_open_m,
-                                               self.config.environment_margin_m,
-                                               self.config.scene_prior, self._table_z())
         self.capture: EpisodeCapture | None = None
         self.finished: list[EpisodeRecord] = []
+        self.errors: list[str] = []
+        self._injected = ControllerInjection()
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._lock = threading.RLock()
+        self._last_feedback: Feedback | None = None
+        self._frame: RgbdFrame | None = None
+        self._ego: EgocentricImage | None = None
+        self._camera_frames = 0
+        self._begin_world()
+
+    # ---- set-up ----------------------------------------------------------------------------
+    def _begin_world(self) -> None:
+        """Everything that belongs to one set-up: world frame, base, camera, tracker, grid."""
+        world = self.world
+        self._world_generation = None if world is None else world.generation
+        self.tracker: Tracker = make_tracker(self.config.modality, self.config.gripper_close_m,
+                                             self.config.gripper_open_m,
+                                             self.config.environment_margin_m,
+                                             self.config.scene_prior, self._table_z())  # fmt: skip
         self._edges = ControllerEdges()
         self._T_world_track: FloatArray | None = None
         self._T_track_base = self._initial_base()
@@ -152,39 +245,36 @@ class LiveSession:
         self._T_wrist_tcp = self._initial_wrist_tcp()
         self._last_sample: HeadsetSample | None = None
         self._last_result: TrackResult | None = None
-        self._frame: RgbdFrame | None = None
-        self._ego: Any = None
-        self._next_camera_ns = 0
+        self._frame = None
+        self._next_camera_ns: int | None = None
         self._next_grid_ns = 0
+        self._missed_steps = 0
         self._stale = False
         self._last_t_ns = 0
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
-        self._lock = threading.RLock()
-        self.errors: list[str] = []
-        self._clock_fn = clock
 
-    # ---- set-up ----------------------------------------------------------------------------
-    def _world_attr(self, name: str) -> Any:
-        world = getattr(self.devices, "world", None)
-        return None if world is None else getattr(world, name, None)
+    def _follow_world(self) -> None:
+        """Start afresh when the simulated world restarted (ending an episode recorded in the
+        old one: its calibration would not hold in the new)."""
+        world = self.world
+        if world is None or world.generation == self._world_generation:
+            return
+        self.stop_recording(reason="the simulated world restarted")
+        self._begin_world()
+        self.events.publish(WorldRestarted(self.clock(), world.seed))
 
     def _table_z(self) -> float | None:
-        """Table top z in the base frame [m]: configured, else the mock world's (its table top
-        is z = 0 of its frame, the base stands level on it), else None."""
+        """Table top z in the base frame [m]: configured, else the simulated world's (its table
+        top is z = 0 of its frame, the base stands level on it), else None."""
         if self.config.table_z_m is not None:
             return float(self.config.table_z_m)
-        truth = self._world_attr("T_world_base")
-        return None if truth is None else -float(np.asarray(truth)[2, 3])
+        return None if self.world is None else -float(self.world.T_world_base[2, 3])
 
     def _initial_base(self) -> FloatArray | None:
         if self.config.T_track_base is not None:
             return np.asarray(self.config.T_track_base, dtype=np.float64)
-        stored = load_base(self.root, self.config.collection_set)
-        if stored is not None:
-            return stored
-        truth = self._world_attr("T_world_base")
-        return None if truth is None else np.asarray(truth, dtype=np.float64)
+        if self.world is not None:
+            return np.array(self.world.T_world_base, dtype=np.float64)
+        return load_base(self.root, self.config.collection_set)
 
     def _initial_wrist_tcp(self) -> FloatArray:
         if self.config.T_wrist_tcp is not None:
@@ -194,11 +284,7 @@ class LiveSession:
     def _initial_camera(self) -> FloatArray | None:
         if self.config.T_track_cam is not None:
             return np.asarray(self.config.T_track_cam, dtype=np.float64)
-        truth = self._world_attr("T_world_cam")
-        return None if truth is None else np.asarray(truth, dtype=np.float64)
-
-    def _publish(self, kind: str, t_ns: int, **data: Any) -> None:
-        self.events.publish(SessionEvent(int(t_ns), kind, data))
+        return None if self.world is None else np.array(self.world.T_world_cam, dtype=np.float64)
 
     @property
     def T_world_base(self) -> FloatArray | None:
@@ -209,6 +295,7 @@ class LiveSession:
 
     @property
     def T_world_cam(self) -> FloatArray | None:
+        """External camera (optical frame) in world [m] (None while unknown)."""
         if self._T_world_track is None or self._T_track_cam is None:
             return None
         return self._T_world_track @ self._T_track_cam
@@ -216,60 +303,86 @@ class LiveSession:
     def calibration(self) -> Calibration:
         """The transforms episodes recorded now are stored with."""
         frame = self._frame
+        T_wb = self.T_world_base
         return Calibration(
-            T_world_base=self.T_world_base if self.T_world_base is not None else np.eye(4),
-            T_world_cam=self.T_world_cam,
+            T_world_base=T_wb if T_wb is not None else np.eye(4), T_world_cam=self.T_world_cam,
             intrinsics=None if frame is None else frame.intrinsics,
             depth_scale=0.001 if frame is None else frame.depth_scale,
-            T_tool0_tcp=self.tracker.tcp(),
-            T_wrist_tcp=self._T_wrist_tcp,
-            T_track_world=None if self._T_world_track is None else _inv(self._T_world_track),
-        )
+            T_tool0_tcp=self.tracker.tcp(), T_wrist_tcp=self._T_wrist_tcp,
+            T_track_world=None if self._T_world_track is None else invert(self._T_world_track),
+        )  # fmt: skip
+
+    # ---- front-end API ---------------------------------------------------------------------
+    def inject_controller(self, state: ControllerState, samples: int = 1) -> None:
+        """Merge ``state`` into the next ``samples`` headset samples processed (the console's
+        keys as a second left controller: the trigger cycles IK solutions, grip + joystick jogs
+        the base, exactly as the headset's controller does)."""
+        self._injected.press(state, samples)
+
+    def status(self) -> SessionStatus:
+        """A consistent snapshot of what the session is doing now."""
+        with self._lock:
+            r, fb = self._last_result, self._last_feedback
+            state = "stale" if self._stale else (r.state if r is not None else "connecting")
+            reason = "stale" if self._stale else (None if r is None else r.reason)
+            return SessionStatus(
+                t_ns=self._last_t_ns, state=state, reason=reason, track=r, feedback=fb,
+                link=self.devices.headset.link_status(), recording=self._recording_status(),
+                T_world_base=self.T_world_base, T_world_cam=self.T_world_cam,
+                episodes=len(self.finished), error=self.errors[-1] if self.errors else None,
+                frame=self._frame, camera_frames=self._camera_frames,
+                running=self._thread is not None and self._thread.is_alive(),
+            )  # fmt: skip
+
+    def _recording_status(self) -> RecordingStatus | None:
+        cap = self.capture
+        if cap is None:
+            return None
+        rec = cap.recorder
+        return RecordingStatus(
+            episode_id=cap.id, paused=rec.paused,
+            elapsed_s=max(0, self._last_t_ns - rec.meta.t0_ns) / 1e9, frames=rec.submitted,
+            missed_steps=self._missed_steps, achieved_rate_hz=self._achieved_rate(cap),
+        )  # fmt: skip
+
+    def _achieved_rate(self, cap: EpisodeCapture) -> float | None:
+        """Grid samples per second of unpaused recording so far [Hz]: the grid's rate times the
+        share of its steps that got a sample (None before a second of grid steps)."""
+        frames = cap.recorder.submitted
+        steps = frames + self._missed_steps
+        if steps < self.config.rate_hz:
+            return None
+        return self.config.rate_hz * frames / steps
 
     # ---- driving ---------------------------------------------------------------------------
-    def tick(self) -> TickResult | None:
-        """Advance a stepped mock world by ``sim_dt_s`` and process the newest headset sample."""
-        world = getattr(self.devices, "world", None)
-        if world is not None and not getattr(world.config, "realtime", False):
-            world.step(self.config.sim_dt_s)
+    def tick(self) -> ProcessedSample | None:
+        """Advance a stepped simulated world by ``sim_dt_s`` and process the newest sample."""
+        if self.world is not None and not self.world.realtime:
+            self.world.step(self.config.sim_dt_s)
         return self.poll()
 
-    def poll(self, wait_s: float = 0.0) -> TickResult | None:
+    def poll(self, wait_s: float = 0.0) -> ProcessedSample | None:
         """Read the devices once and process what is new (real-time loops call this).
 
-        wait_s: how long to wait for a new headset sample where the link can wait for one
-        (``read_next``) [s]; the wait holds no lock, so controls stay responsive meanwhile."""
-        sample = self._read_headset(wait_s)
+        wait_s: how long to wait for a new headset sample [s] (``HeadsetLink.read_next``); the
+        wait holds no lock, so controls stay responsive meanwhile."""
         with self._lock:
-            now = self._clock()
-            if sample is None:
-                self._read_camera(now)
-                last = self._last_sample
-                if last is None or now - last.t_ns > self.config.stale_s * 1e9:
-                    return self._on_stale(now)
-                return None
-            return self.process(sample)
-
-    def _read_headset(self, wait_s: float) -> HeadsetSample | None:
-        """The newest headset sample not processed yet, or None. A link with ``read_next``
-        hands out each sample once; ``read_latest`` repeats the newest until another comes, so
-        repeats are dropped here. Both by ``t_ns`` (console receipt time, monotonic), not
-        ``seq``: the headset restarts seq when its page reloads."""
-        headset = self.devices.headset
-        try:
-            if _offers_read_next(headset):
-                sample = headset.read_next(wait_s)
-            else:
-                sample = headset.read_latest(max_age_s=self.config.stale_s)
-        except DeviceTimeoutError:
+            self._follow_world()
+        sample = self.devices.headset.read_next(wait_s)
+        with self._lock:
+            if sample is not None:
+                return self.process(sample)
+            now = self.clock()
+            self._read_camera(now)
+            last = self._last_sample
+            if last is None or now - last.t_ns > self.config.stale_s * 1e9:
+                return self._on_stale(now)
             return None
-        last = self._last_sample
-        if sample is None or (last is not None and sample.t_ns <= last.t_ns):
-            return None
-        return cast(HeadsetSample, sample)
 
     def start(self, period_s: float = 1.0 / 120.0) -> None:
-        """Run ``poll`` in a background thread at up to 1/period_s Hz until ``stop``."""
+        """Run ``poll`` in a background thread (waiting up to ``period_s`` [s] for each sample)
+        until ``stop``. A device error or a failed recording is published and the loop goes on;
+        a failed recording is stopped, keeping what it wrote."""
         if self._thread is not None:
             raise RuntimeError("the live session is already running")
         self._stop.clear()
@@ -278,20 +391,19 @@ class LiveSession:
         self._thread.start()
 
     def _run(self, period_s: float) -> None:
-        # a link that can wait for its next sample paces the loop itself: each sample is then
-        # processed as it arrives instead of up to a period late
-        paced = _offers_read_next(self.devices.headset)
         while not self._stop.is_set():
-            t = time.monotonic()
-            failed = False
             try:
-                self.poll(wait_s=period_s if paced else 0.0)
+                self.poll(wait_s=period_s)
+            except RecordingError as exc:
+                self._fail(str(exc), RecorderFailed)
+                self.stop_recording(reason=f"recorder failed: {exc}")
             except (DeviceError, ValueError) as exc:
-                failed = True
-                self.errors.append(str(exc))
-                self._publish("error", self._clock(), message=str(exc))
-            if failed or not paced:
-                self._stop.wait(max(0.0, period_s - (time.monotonic() - t)))
+                self._fail(str(exc), SessionFailed)
+                self._stop.wait(period_s)
+
+    def _fail(self, message: str, kind: type[RecorderFailed] | type[SessionFailed]) -> None:
+        self.errors.append(message)
+        self.events.publish(kind(self.clock(), message))
 
     def stop(self) -> None:
         """Stop the thread (if running) and end a recording in progress."""
@@ -301,53 +413,49 @@ class LiveSession:
             self._thread = None
         self.stop_recording(reason="session stopped")
 
-    def _clock(self) -> int:
-        if self._clock_fn is not None:
-            return int(self._clock_fn())
-        world = getattr(self.devices, "world", None)
-        t = getattr(world, "t_ns", None) if world is not None else None
-        return int(t) if t is not None else time.monotonic_ns()
-
     # ---- one sample ------------------------------------------------------------------------
-    def process(self, sample: HeadsetSample) -> TickResult:
+    def process(self, sample: HeadsetSample) -> ProcessedSample:
         """Process one headset sample (see the module docstring); returns the feedback sent."""
         with self._lock:
+            sample = dataclasses.replace(sample,
+                                         controller=self._injected.merge(sample.controller))
             t = int(sample.t_ns)
             self._last_t_ns = max(self._last_t_ns, t)
             if self._stale:
                 self._stale = False
-                self._publish("link", t, healthy=True)
+                self.events.publish(LinkChanged(t, healthy=True))
             if self._T_world_track is None:
                 self._init_world(sample)
             self._last_sample = sample  # the hand the camera frame is masked with
-            self._read_camera(self._clock())
+            self._read_camera(self.clock())
             gestures = self._edges.update(sample.controller)
             self._apply_gestures(gestures, sample)
-            result = self._track(sample, gestures)
+            result = self._track(sample)
             self._last_result = result
             ego = self.devices.headset.read_image()
             if ego is not None:
                 self._ego = ego
             recorded = self._record(t, sample, result)
             feedback = self._feedback(result)
+            self._last_feedback = feedback
             self.devices.headset.send_feedback(feedback)
-            return TickResult(t, feedback, recorded, False)
+            return ProcessedSample(t, feedback, recorded, False)
 
     def _init_world(self, sample: HeadsetSample) -> None:
         T_track_world = self.tracker.world_from_head(sample.T_head)
-        self._T_world_track = _inv(T_track_world)
+        self._T_world_track = invert(T_track_world)
         if self._T_track_base is None:
             ahead = T_track_world.copy()
             ahead[:3, 3] += T_track_world[:3, 0] * 0.5 - np.array([0.0, 0.0, 0.4])
             self._T_track_base = ahead
-        self._publish("calibration", sample.t_ns, what="world", T_track_world=T_track_world)
+        self.events.publish(WorldFrameSet(sample.t_ns, T_track_world))
 
     def _apply_gestures(self, g: Gestures, sample: HeadsetSample) -> None:
         t = sample.t_ns
         if g.next_solution and self.config.modality == "robot":
             result = self.tracker.next_solution(t)
-            if result is not None:
-                self._publish("solution", t, index=result.solution_index, n=result.n_solutions)
+            if result is not None and result.solution_index is not None:
+                self.events.publish(SolutionChanged(t, result.solution_index, result.n_solutions))
                 if self.capture is not None:
                     self.capture.recorder.event("/feasibility", t, {
                         "kind": "solution", "solution_index": result.solution_index,
@@ -358,13 +466,13 @@ class LiveSession:
             self.start_recording(t)
         if g.stop_recording:
             self.stop_recording(t, reason="operator pressed X")
-        if self.capture is not None:
+        if self.capture is not None and (g.start_recording or g.stop_recording
+                                         or g.next_solution):  # fmt: skip
             c = sample.controller
-            if g.start_recording or g.stop_recording or g.next_solution:
-                event = "y" if g.start_recording else "x" if g.stop_recording else "trigger"
-                self.capture.recorder.event("/controller", t, {
-                    "event": event, "trigger": c.trigger, "grip": c.grip, "x": c.x, "y": c.y,
-                    "joystick": list(c.joystick)})  # fmt: skip
+            event = "y" if g.start_recording else "x" if g.stop_recording else "trigger"
+            self.capture.recorder.event("/controller", t, {
+                "event": event, "trigger": c.trigger, "grip": c.grip, "x": c.x, "y": c.y,
+                "joystick": list(c.joystick)})  # fmt: skip
 
     def _jog(self, g: Gestures, t_ns: int) -> None:
         """Move the base in world: joystick y forward (world x), x sideways, yaw about z."""
@@ -376,41 +484,40 @@ class LiveSession:
         a = -g.jog_yaw * self.config.jog_yaw_rate * dt
         Rz = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0, 0, 1.0]])
         T_wb[:3, :3] = Rz @ T_wb[:3, :3]
-        self._T_track_base = _inv(self._T_world_track) @ T_wb
+        self._T_track_base = invert(self._T_world_track) @ T_wb
         save_base(self.root, self.config.collection_set, self._T_track_base)
         self.tracker.base_moved()
-        self._publish("calibration", t_ns, what="base", T_world_base=T_wb)
+        self.events.publish(BaseMoved(t_ns, T_wb))
 
-    def _track(self, sample: HeadsetSample, g: Gestures) -> TrackResult:
-        assert self._T_world_track is not None
+    def _track(self, sample: HeadsetSample) -> TrackResult:
+        W = self._T_world_track
+        T_world_base = self.T_world_base
+        assert W is not None and T_world_base is not None
         T_world_wrist = None
         if sample.hand_tracked and sample.T_wrist is not None:
-            T_world_wrist = self._T_world_track @ sample.T_wrist
-        hand = None
-        if sample.hand_joints is not None:
-            hand = sample.hand_joints @ self._T_world_track[:3, :3].T + self._T_world_track[:3, 3]
-        T_world_base = self.T_world_base
-        assert T_world_base is not None
+            T_world_wrist = W @ sample.T_wrist
+        hand = None if sample.hand_joints is None else sample.hand_joints @ W[:3, :3].T + W[:3, 3]
         T_base_tcp = None
         if T_world_wrist is not None:
-            T_base_tcp = _inv(T_world_base) @ T_world_wrist @ self._T_wrist_tcp
+            T_base_tcp = invert(T_world_base) @ T_world_wrist @ self._T_wrist_tcp
         finger = float("nan")
         if hand is not None and np.all(np.isfinite(hand[[THUMB_TIP, INDEX_TIP]])):
             finger = float(np.linalg.norm(hand[THUMB_TIP] - hand[INDEX_TIP]))
         before = self._last_result.state if self._last_result is not None else "tracking"
         result = self.tracker.step(T_base_tcp, sample.t_ns, finger, T_world_wrist, hand)
         if result.state != before:
-            self._publish("state", sample.t_ns, from_state=before, to_state=result.state,
-                          reason=result.reason)  # fmt: skip
-        if self.capture is not None:
-            for ev in result.events:
-                self.capture.recorder.event("/feasibility", ev["t_ns"], {
-                    k: v for k, v in ev.items() if k != "t_ns"})  # fmt: skip
+            self.events.publish(StateChanged(sample.t_ns, before, result.state, result.reason))
+        self._record_feasibility(result.events)
         return result
 
+    def _record_feasibility(self, events: tuple[FeasibilityEvent, ...]) -> None:
+        if self.capture is not None:
+            for ev in events:
+                self.capture.recorder.event("/feasibility", ev.t_ns, _recorder_payload(ev))
+
     def _read_camera(self, now: int) -> None:
-        camera = getattr(self.devices, "camera", None)
-        if camera is None or now < self._next_camera_ns:
+        camera = self.devices.camera
+        if camera is None or (self._next_camera_ns is not None and now < self._next_camera_ns):
             return
         self._next_camera_ns = now + int(self.config.camera_period_s * 1e9)
         try:
@@ -420,6 +527,7 @@ class LiveSession:
         if self._frame is not None and frame.t_ns == self._frame.t_ns:
             return
         self._frame = frame
+        self._camera_frames += 1
         self._refresh_environment(frame)
 
     def _refresh_environment(self, frame: RgbdFrame) -> None:
@@ -430,49 +538,57 @@ class LiveSession:
         s, r = self._last_sample, self._last_result
         if s is not None and s.hand_tracked and s.T_wrist is not None:
             assert self._T_world_track is not None
-            T_track_base = _inv(self._T_world_track) @ T_world_base
+            T_track_base = invert(self._T_world_track) @ T_world_base
             caps = operator_capsules(s.T_wrist, s.hand_joints, s.T_head)
-            exclude = to_frame(_inv(T_track_base), caps)
+            exclude = to_frame(invert(T_track_base), caps)
             if r is not None and r.gripper_closed and r.T_base_tcp is not None:
                 held = [held_capsule(r.T_base_tcp)]
-        self.tracker.set_environment(frame, _inv(T_world_base) @ T_world_cam, exclude,
+        self.tracker.set_environment(frame, invert(T_world_base) @ T_world_cam, exclude,
                                      self.config.voxel_m, held)  # fmt: skip
 
-    def _on_stale(self, now: int) -> TickResult | None:
+    def _on_stale(self, now: int) -> ProcessedSample:
         if not self._stale:
             self._stale = True
-            self._publish("link", now, healthy=False, reason="stale")
-            events = self.tracker.force_stale(now)
-            if self.capture is not None:
-                for ev in events:
-                    self.capture.recorder.event("/feasibility", ev["t_ns"], {
-                        k: v for k, v in ev.items() if k != "t_ns"})  # fmt: skip
+            self.events.publish(LinkChanged(now, healthy=False))
+            self._record_feasibility(self.tracker.force_stale(now))
         recorded = self._record(now, None, None)
-        feedback = {"state": "stale", "reason": "stale", "recording": self._recording_state()}
+        feedback = Feedback(state=FeedbackState.STALE, reason="stale",
+                            recording=self._recording_state())  # fmt: skip
+        self._last_feedback = feedback
         with contextlib.suppress(DeviceError):  # the link may still carry feedback one way
             self.devices.headset.send_feedback(feedback)
-        return TickResult(now, feedback, recorded, True)
+        return ProcessedSample(now, feedback, recorded, True)
 
     # ---- recording -------------------------------------------------------------------------
     def start_recording(self, t_ns: int | None = None) -> EpisodeCapture:
-        """Begin an episode now (Y); a no-op returning the current one when already recording."""
+        """Begin an episode now (Y); a no-op returning the current one when already recording.
+        Raises RecordingError (e.g. ``DiskFullError``) when the recorder cannot start."""
         with self._lock:
+            self._follow_world()
             if self.capture is not None:
                 return self.capture
-            t = int(t_ns if t_ns is not None else self._clock())
-            world = getattr(self.devices, "world", None)
-            world_cfg = ({**dataclasses.asdict(world.config), "seed": int(world.seed)}
-                         if world is not None else {})  # fmt: skip
+            t = int(t_ns if t_ns is not None else self.clock())
             self.capture = EpisodeCapture.open(
                 self.store, task=self.config.task, modality=self.config.modality,
                 calibration=self.calibration(), t0_ns=t, operator=self.config.operator,
                 collection_set=self.config.collection_set, rate_hz=self.config.rate_hz,
-                world=world_cfg, devices=self._device_names(), config=self.config.recorder,
-                on_event=lambda kind, data: self._publish(kind, self._last_t_ns, **data),
+                world={} if self.world is None else self.world.describe(),
+                devices=self._device_names(), config=self.config.recorder,
+                on_event=self._on_recorder_event,
             )  # fmt: skip
             self._next_grid_ns = t
-            self._publish("recording", t, action="started", id=self.capture.id)
+            self._missed_steps = 0
+            self.events.publish(RecordingStarted(t, self.capture.id))
             return self.capture
+
+    def _on_recorder_event(self, kind: str, data: dict[str, object]) -> None:
+        """The recorder's callback (writer thread): ``recorder_error`` or ``drops``."""
+        if kind == "drops":
+            total = data.get("total")
+            self.events.publish(SamplesDropped(self._last_t_ns,
+                                               total if isinstance(total, int) else 0))
+        else:
+            self._fail(str(data.get("message", data)), RecorderFailed)
 
     def stop_recording(self, t_ns: int | None = None, reason: str = "stopped") -> EpisodeRecord | None:  # noqa: E501
         """End the episode in progress (X); returns its index row, None when not recording."""
@@ -481,24 +597,26 @@ class LiveSession:
                 return None
             capture, self.capture = self.capture, None
             t = int(t_ns if t_ns is not None else self._last_t_ns)
+            rate = self._achieved_rate(capture)
+            if self._missed_steps:
+                capture.recorder.count_drops(self._missed_steps)
             record = capture.stop(t, reason)
             self.finished.append(record)
-            self._publish("recording", t, action="stopped", id=record.id, status=record.status,
-                          frames=record.frames, error=record.error)  # fmt: skip
+            self.events.publish(RecordingStopped(
+                t, record.id, record.status, record.frames, record.duration_s,
+                self._missed_steps, rate, record.error))  # fmt: skip
             return record
 
     def _device_names(self) -> dict[str, str]:
-        out = {}
-        for kind in ("headset", "camera", "robot"):
-            dev = getattr(self.devices, kind, None)
-            if dev is not None:
-                out[kind] = type(dev).__name__
-        return out
+        d = self.devices
+        return {kind: type(dev).__name__ for kind, dev in
+                (("headset", d.headset), ("camera", d.camera), ("robot", d.robot))
+                if dev is not None}  # fmt: skip
 
-    def _recording_state(self) -> str:
+    def _recording_state(self) -> RecordingState:
         if self.capture is None:
-            return "idle"
-        return "paused" if self.capture.recorder.paused else "recording"
+            return RecordingState.IDLE
+        return RecordingState.PAUSED if self.capture.recorder.paused else RecordingState.RECORDING
 
     def _pause_cause(self, result: TrackResult | None, stale: bool) -> str | None:
         if stale:
@@ -525,16 +643,19 @@ class LiveSession:
         if cause is not None:
             if not cap.recorder.paused:
                 cap.recorder.pause(t, cause)
-                self._publish("recording", t, action="paused", reason=cause)
+                self.events.publish(RecordingPaused(t, cap.id, cause))
             return False
         if cap.recorder.paused:
             cap.recorder.resume(t)
-            self._publish("recording", t, action="resumed")
+            self.events.publish(RecordingResumed(t, cap.id))
             self._next_grid_ns = t
         if t < self._next_grid_ns or sample is None or result is None:
             return False
+        # every grid step that passed with no sample is a drop: the grid never re-anchors
         period = int(1e9 / cfg.rate_hz)
-        self._next_grid_ns = max(self._next_grid_ns + period, t + period // 2)
+        missed = (t - self._next_grid_ns) // period
+        self._missed_steps += missed
+        self._next_grid_ns += (missed + 1) * period
         return cap.submit(self._sample(t, sample, result))
 
     def _sample(self, t: int, s: HeadsetSample, r: TrackResult) -> RecordSample:
@@ -555,7 +676,7 @@ class LiveSession:
         gripper = None
         if r.gripper_opening is not None:
             gripper = GripperSample(s.t_ns, r.gripper_opening, r.gripper_closed, r.finger_distance)
-        robot = getattr(self.devices, "robot", None)
+        robot = self.devices.robot
         real_arm = self.config.modality in ("teleop", "rollout")
         if real_arm and robot is not None and robot.is_connected:
             state = robot.read_state()  # the real arm is what these modalities record
@@ -564,21 +685,17 @@ class LiveSession:
             cmd = state.gripper if state.gripper_command is None else state.gripper_command
             gripper = GripperSample(state.t_ns, float(state.gripper), cmd < 0.5)
             poses["tcp"] = StampedPose(state.t_ns, state.T_base_tcp)
-        # a headset link that renders the robot overlay offers read_overlay() -> image | None
-        overlay = getattr(self.devices.headset, "read_overlay", None)
-        return RecordSample(t, r.state, poses, self._frame, self._ego,
-                            overlay() if callable(overlay) else None, hand, joints, gripper)
+        return RecordSample(t, r.state, poses, self._frame, self._ego, None, hand, joints, gripper)
 
-    def _feedback(self, r: TrackResult) -> dict[str, Any]:
-        fb: dict[str, Any] = {
-            "q": r.q if self.config.modality == "robot" else None,
-            "state": r.state,
-            "reason": r.reason,
-            "solution_index": r.solution_index,
-            "n_solutions": r.n_solutions,
-            "recording": self._recording_state(),
-            "gripper": r.gripper_opening,
-        }
-        if self._T_track_base is not None:
-            fb["T_track_base"] = self._T_track_base
-        return fb
+    def _feedback(self, r: TrackResult) -> Feedback:
+        robot = self.config.modality == "robot"
+        n = r.n_solutions
+        held = None
+        if robot and r.q is not None and r.state != "tracking" and self._T_track_base is not None:
+            held = self._T_track_base @ fk(r.q, self.tracker.tcp())
+        return Feedback(
+            state=FeedbackState(r.state), q=r.q if robot else None, reason=r.reason,
+            solution_index=r.solution_index if n > 0 else None, n_solutions=n,
+            recording=self._recording_state(), T_track_base=self._T_track_base,
+            held_T_track_tcp=held, gripper=r.gripper_opening,
+        )  # fmt: skip

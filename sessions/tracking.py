@@ -11,14 +11,17 @@ world.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
 from hal.types import FloatArray, RgbdFrame
 from sessions.scene_prior import StaticScenePrior, subsample
+
+if TYPE_CHECKING:
+    from core.feasibility import FeasibilityEvent, FeasibilityMonitor, StepResult
 
 HAND_LOST = "hand_lost"
 
@@ -28,7 +31,9 @@ class TrackResult:
     """The outcome of one target. state: ``tracking`` | ``infeasible`` | ``awaiting_realign``;
     reason: why not tracking (a FeasibilityReason value, ``hand_lost`` or ``stale``), or None.
     q (6,) [rad] shown (the last valid one while not tracking), None in hand-only modalities.
-    events: feasibility events as dicts (``t_ns``, ``kind`` = ``state``, from/to state, reason)."""
+    clearance: per-link environment clearance [m] of q (empty without an environment);
+    realign_distance: distance [m] from the target to the held TCP pose (None while tracking);
+    events: the feasibility transitions of this step (``core.feasibility.FeasibilityEvent``)."""
 
     state: str
     reason: str | None
@@ -43,7 +48,9 @@ class TrackResult:
     gripper_opening: float | None = None
     gripper_closed: bool = False
     finger_distance: float = float("nan")
-    events: list[dict[str, Any]] = field(default_factory=list)
+    clearance: Mapping[str, float] = field(default_factory=dict)
+    realign_distance: float | None = None
+    events: tuple[FeasibilityEvent, ...] = ()
 
 
 class Tracker(Protocol):
@@ -56,17 +63,8 @@ class Tracker(Protocol):
     def next_solution(self, t_ns: int) -> TrackResult | None: ...
     def set_environment(self, frame: RgbdFrame, T_base_cam: FloatArray, exclude: list[Any],
                         voxel: float, held: Sequence[Any] = ...) -> None: ...  # fmt: skip
-    def force_stale(self, t_ns: int) -> list[dict[str, Any]]: ...
+    def force_stale(self, t_ns: int) -> tuple[FeasibilityEvent, ...]: ...
     def base_moved(self) -> None: ...
-
-
-def _value(x: Any) -> str | None:
-    return None if x is None else str(getattr(x, "value", x))
-
-
-def _events(events: Any) -> list[dict[str, Any]]:
-    return [{"t_ns": int(e.t_ns), "kind": "state", "from_state": _value(e.from_state),
-             "to_state": _value(e.to_state), "reason": _value(e.reason)} for e in events]
 
 
 class _Common:
@@ -124,8 +122,8 @@ class HandTracker(_Common):
                         voxel: float, held: Sequence[Any] = ()) -> None:  # fmt: skip
         return None
 
-    def force_stale(self, t_ns: int) -> list[dict[str, Any]]:
-        return []
+    def force_stale(self, t_ns: int) -> tuple[FeasibilityEvent, ...]:
+        return ()
 
     def base_moved(self) -> None:
         return None
@@ -134,7 +132,7 @@ class HandTracker(_Common):
 class RobotTracker(_Common):
     """The virtual robot: feasibility monitor + gripper mapper."""
 
-    def __init__(self, monitor: Any = None, environment_margin_m: float = 0.0,
+    def __init__(self, monitor: FeasibilityMonitor | None = None, environment_margin_m: float = 0.0,
                  scene_prior: bool = True, table_z_m: float | None = None,
                  **gripper: float) -> None:  # fmt: skip
         super().__init__(**gripper)
@@ -158,19 +156,17 @@ class RobotTracker(_Common):
             self.monitor.reset(q0)
         self._started = True
 
-    def _result(self, r: Any, T_base_tcp: FloatArray | None, finger: float,
-                T_world_wrist: FloatArray | None, hand: FloatArray | None,
-                reason: str | None = None, allowed: bool | None = None) -> TrackResult:  # fmt: skip
+    def _result(self, r: StepResult, T_base_tcp: FloatArray | None, finger: float,
+                T_world_wrist: FloatArray | None,
+                hand: FloatArray | None) -> TrackResult:  # fmt: skip
         opening, closed = self._grip(finger)
-        events = _events(r.events)
         return TrackResult(
-            state=_value(r.state) or "tracking",
-            reason=reason if reason is not None else _value(r.reason),
-            recording_allowed=bool(r.recording_allowed) if allowed is None else allowed,
-            q=None if r.q is None else np.asarray(r.q, dtype=np.float64),
+            state=r.state.value, reason=None if r.reason is None else r.reason.value,
+            recording_allowed=bool(r.recording_allowed), q=np.asarray(r.q, dtype=np.float64),
             solution_index=r.solution_index, n_solutions=int(r.n_solutions),
             T_base_tcp=T_base_tcp, T_world_wrist=T_world_wrist, hand_world=hand,
-            gripper_opening=opening, gripper_closed=closed, finger_distance=finger, events=events,
+            gripper_opening=opening, gripper_closed=closed, finger_distance=finger,
+            clearance=dict(r.clearance), realign_distance=r.realign_distance, events=r.events,
         )  # fmt: skip
 
     def step(self, T_base_tcp: FloatArray | None, t_ns: int, finger_distance: float,
@@ -218,14 +214,15 @@ class RobotTracker(_Common):
                                      depth_scale=frame.depth_scale)  # fmt: skip
         self.monitor.set_environment(env)
 
-    def force_stale(self, t_ns: int) -> list[dict[str, Any]]:
+    def force_stale(self, t_ns: int) -> tuple[FeasibilityEvent, ...]:
         from core.feasibility import FeasibilityReason
 
         r = self.monitor.force_infeasible(FeasibilityReason.STALE, int(t_ns))
         if self._last is not None:
-            self._last = dataclasses.replace(self._last, state=_value(r.state) or "infeasible",
-                                             reason="stale", recording_allowed=False)
-        return _events(r.events)
+            self._last = dataclasses.replace(self._last, state=r.state.value,
+                                             reason=FeasibilityReason.STALE.value,
+                                             recording_allowed=False)  # fmt: skip
+        return r.events
 
     def base_moved(self) -> None:
         """The base moved under a fixed hand: the target jumps, so start tracking afresh."""
@@ -243,8 +240,8 @@ def make_tracker(modality: str, gripper_close_m: float = 0.055, gripper_open_m: 
     scene_prior: remember the scene behind the operator (``sessions.scene_prior``);
     table_z_m: z of the table top in the robot base frame [m] that the robot's links must stay
     above (``core.feasibility.FeasibilityConfig.table_z``), None for no table plane."""
-    grip = {"gripper_close_m": gripper_close_m, "gripper_open_m": gripper_open_m}
     if modality == "robot":
         return RobotTracker(environment_margin_m=environment_margin_m, scene_prior=scene_prior,
-                            table_z_m=table_z_m, **grip)  # fmt: skip
-    return HandTracker(**grip)
+                            table_z_m=table_z_m, gripper_close_m=gripper_close_m,
+                            gripper_open_m=gripper_open_m)  # fmt: skip
+    return HandTracker(gripper_close_m, gripper_open_m)

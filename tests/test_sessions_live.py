@@ -3,19 +3,34 @@ headset; the mock-world run end to end is in test_sessions_cli)."""
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
+from hal.base import HeadsetLink
 from hal.errors import DeviceTimeoutError
+from hal.factory import Devices
 from hal.mock.hand import T_WRIST_PINCH
-from hal.types import ControllerState, HeadsetSample
+from hal.types import ControllerState, Feedback, HeadsetSample
 from sessions import schema
 from sessions.align import AlignConfig, read_aligned
 from sessions.base_calibration import load_base
-from sessions.events import EventBus, SessionEvent
+from sessions.events import (
+    BaseMoved,
+    EventBus,
+    LinkChanged,
+    RecordingPaused,
+    RecordingResumed,
+    RecordingStarted,
+    RecordingStopped,
+    SessionEvent,
+    SolutionChanged,
+    StateChanged,
+    WorldFrameSet,
+)
 from sessions.live import LiveConfig, LiveSession
 from sessions.mcapfile import iter_decoded
 from sessions.recorder import RecorderConfig
@@ -32,12 +47,24 @@ def tcp(x: float, y: float, z: float) -> np.ndarray:
     return T
 
 
-class FakeHeadset:
+class FakeHeadset(HeadsetLink):
     """A headset that plays scripted samples; ``None`` in the script means the link is silent."""
 
     def __init__(self) -> None:
+        super().__init__()
         self.next: HeadsetSample | None = None
-        self.feedback: list[dict] = []
+        self.feedback: list[Feedback] = []
+        self.connect()
+
+    def _connect(self) -> None:
+        pass
+
+    def _disconnect(self) -> None:
+        pass
+
+    @property
+    def stale(self) -> bool:
+        return self.next is None
 
     def read_latest(self, max_age_s: float = 0.1) -> HeadsetSample:
         if self.next is None:
@@ -47,21 +74,20 @@ class FakeHeadset:
     def read_image(self, max_age_s: float = 0.5):
         return None
 
-    def send_feedback(self, feedback: dict) -> None:
+    def send_feedback(self, feedback: Feedback) -> None:
         self.feedback.append(feedback)
 
 
 class Script:
     """Drives a LiveSession with synthetic samples on a synthetic clock."""
 
-    def __init__(self, tmp_path, modality: str = "robot") -> None:
+    def __init__(self, tmp_path, modality: str = "robot", stale_s: float = 0.15) -> None:
         self.t = 1_000_000_000
         self.seq = 0
         self.headset = FakeHeadset()
-        devices = SimpleNamespace(headset=self.headset, camera=None, robot=None, world=None)
-        self.session = LiveSession(devices, LiveConfig(
+        self.session = LiveSession(Devices(self.headset), LiveConfig(
             modality=modality, data_dir=str(tmp_path), T_track_base=T_TRACK_BASE,
-            recorder=RecorderConfig(block_when_full=True, fsync=False)),
+            stale_s=stale_s, recorder=RecorderConfig(block_when_full=True, fsync=False)),
             clock=lambda: self.t)  # fmt: skip
         self.events = self.session.events.subscribe()
 
@@ -114,14 +140,16 @@ def test_infeasible_span_records_nothing_and_is_listed_as_a_pause(tmp_path):
     inside = times[(times > t_bad) & (times < t_back - 0.3e9)]
     assert inside.size == 0
     assert (times < t_bad).sum() >= 9 and (times > t_back).sum() >= 9
-    kinds = [(e.kind, e.data.get("action"), e.data.get("to_state")) for e in s.drain()]
-    assert ("recording", "paused", None) in kinds and ("recording", "resumed", None) in kinds
-    assert ("state", None, "infeasible") in kinds and ("state", None, "tracking") in kinds
+    events = s.drain()
+    kinds = {type(e) for e in events}
+    assert {RecordingPaused, RecordingResumed} <= kinds
+    to = {e.to_state for e in events if isinstance(e, StateChanged)}
+    assert {"infeasible", "tracking"} <= to
     assert rec.infeasible_events == 1
     ep = read_aligned(tmp_path / rec.file, AlignConfig(images=False))
     assert len(ep.segments) == 2 and ep.pauses[0][2] == "infeasible:unreachable"
     assert np.isfinite(ep.q).all()
-    states = {f["state"] for f in s.headset.feedback}
+    states = {f.state for f in s.headset.feedback}
     assert {"tracking", "infeasible"} <= states
 
 
@@ -140,9 +168,9 @@ def test_stale_link_span_records_nothing_and_is_listed_as_a_pause(tmp_path):
     times = np.array(sample_times(tmp_path / rec.file))
     assert times[(times > t_quiet + 0.15e9) & (times < t_loud)].size == 0
     assert (times > t_loud).sum() >= 9
-    link = [e.data["healthy"] for e in s.drain() if e.kind == "link"]
+    link = [e.healthy for e in s.drain() if isinstance(e, LinkChanged)]
     assert link == [False, True]
-    assert any(f["state"] == "stale" for f in s.headset.feedback)
+    assert any(f.state == "stale" for f in s.headset.feedback)
 
 
 def test_hand_lost_pauses_hand_only_recording(tmp_path):
@@ -157,26 +185,26 @@ def test_hand_lost_pauses_hand_only_recording(tmp_path):
     ep = read_aligned(tmp_path / rec.file, AlignConfig(images=False))
     assert np.isnan(ep.q).all()                    # hand-only: no joints
     assert np.isfinite(ep.T_world_wrist).all() and ep.modality == "hand"
-    assert all(f["q"] is None for f in s.headset.feedback)
+    assert all(f.q is None for f in s.headset.feedback)
 
 
 def test_trigger_cycles_solutions_and_grip_joystick_moves_the_base(tmp_path):
     s = Script(tmp_path)
     home = tcp(0.30, 0.10, 0.20)
     s.run(0.3, home)
-    first = s.headset.feedback[-1]["solution_index"]
+    first = s.headset.feedback[-1].solution_index
     s.run(0.05, home, trigger=1.0)
     s.run(0.1, home)
-    assert s.headset.feedback[-1]["solution_index"] != first
-    assert s.headset.feedback[-1]["n_solutions"] >= 2
+    assert s.headset.feedback[-1].solution_index != first
+    assert s.headset.feedback[-1].n_solutions >= 2
     before = s.session.T_world_base.copy()
     s.run(0.5, home, grip=1.0, joystick=(0.0, 1.0))   # forward for 0.5 s at 0.1 m/s
     moved = s.session.T_world_base[:3, 3] - before[:3, 3]
     assert moved[0] == pytest.approx(0.05, abs=0.01) and abs(moved[1]) < 1e-9
     stored = load_base(tmp_path, "default")
     np.testing.assert_allclose(stored, s.session._T_track_base)
-    kinds = {e.kind for e in s.drain()}
-    assert {"solution", "calibration"} <= kinds
+    kinds = {type(e) for e in s.drain()}
+    assert {SolutionChanged, BaseMoved} <= kinds
 
 
 def test_event_bus_fans_out_and_never_blocks():
@@ -184,7 +212,7 @@ def test_event_bus_fans_out_and_never_blocks():
     q = bus.subscribe(maxsize=5)
     seen = []
     bus.add_callback(seen.append)
-    threads = [threading.Thread(target=lambda: [bus.publish(SessionEvent(i, "x")) for i in
+    threads = [threading.Thread(target=lambda: [bus.publish(SessionEvent(i)) for i in
                                                 range(100)]) for _ in range(4)]  # fmt: skip
     for t in threads:
         t.start()
@@ -207,9 +235,10 @@ def test_teleop_records_the_real_arm_through_the_same_recorder(tmp_path):
 
     s = Script(tmp_path, modality="teleop")
     q_real = np.linspace(0.1, 0.6, 6)
-    s.session.devices.robot = SimpleNamespace(is_connected=True, read_state=lambda: RobotState(
+    robot = SimpleNamespace(is_connected=True, read_state=lambda: RobotState(
         s.t, q_real, np.zeros(6), tcp(0.3, 0.1, 0.2), 0.2, RobotMode.RUNNING,
         SafetyMode.NORMAL))  # fmt: skip
+    s.session.devices = dataclasses.replace(s.session.devices, robot=robot)
     s.run(0.2, tcp(0.30, 0.10, 0.20), y=True)
     s.run(1.0, tcp(0.30, 0.10, 0.20))
     rec = s.session.stop_recording()
@@ -229,8 +258,7 @@ def test_real_time_thread_with_a_realtime_mock_world(tmp_path):
     dev = build_devices(hc)
     for d in (dev.headset, dev.camera, dev.robot):
         d.connect()
-    session = LiveSession(dev, LiveConfig(data_dir=str(tmp_path),
-                                          T_track_base=dev.world.T_world_base))
+    session = LiveSession(dev, LiveConfig(data_dir=str(tmp_path)))
     events = session.events.subscribe()
     dev.world.start()
     try:
@@ -249,12 +277,12 @@ def test_real_time_thread_with_a_realtime_mock_world(tmp_path):
     assert rec.frames >= 5 and rec.status == "ok"
     kinds = set()
     while not events.empty():
-        kinds.add(events.get().kind)
-    assert {"calibration", "recording"} <= kinds
+        kinds.add(type(events.get()))
+    assert {WorldFrameSet, RecordingStarted, RecordingStopped} <= kinds
 
 
 class NextHeadset(FakeHeadset):
-    """A link that hands out each sample once (``hal.quest``'s ``read_next``)."""
+    """A link that hands out each sample once itself (``hal.quest``'s ``read_next``)."""
 
     def __init__(self) -> None:
         super().__init__()
@@ -283,36 +311,35 @@ def test_a_repeated_sample_is_processed_once_and_a_restarted_seq_is_not_a_repeat
     assert s.session.poll() is not None and len(s.headset.feedback) == 2
 
 
-def test_read_next_is_used_where_the_link_offers_it(tmp_path):
+def test_a_link_that_overrides_read_next_paces_the_session(tmp_path):
     s = Script(tmp_path)
     link = NextHeadset()
-    s.session.devices.headset = link
+    s.session.devices = Devices(link)
     home = tcp(0.30, 0.10, 0.20)
     first = s.sample(home)
     s.t += DT
-    link.queue = [first, s.sample(home), first]  # the last one: a late copy of an old sample
+    link.queue = [first, s.sample(home)]
     assert s.session.poll(wait_s=0.01).t_ns == first.t_ns
     assert s.session.poll().t_ns == s.t
-    assert s.session.poll() is None and s.session.poll() is None  # old copy; nothing new
+    assert s.session.poll() is None
     assert len(link.feedback) == 2 and link.waits[0] == 0.01
     s.t += int(0.2e9)  # silent past stale_s
-    assert s.session.poll().stale and link.feedback[-1]["state"] == "stale"
+    assert s.session.poll().stale and link.feedback[-1].state == "stale"
 
 
-def test_a_forwarding_wrapper_is_read_through_its_own_read_latest(tmp_path):
-    class Tap(FakeHeadset):  # like the console's HeadsetTap: unknown attributes go to the link
-        def __init__(self, link: NextHeadset) -> None:
-            super().__init__()
-            self.link = link
+class FakeWorld:
+    """The SimWorld protocol with a given base pose (no simulation)."""
 
-        def __getattr__(self, name: str):
-            return getattr(self.link, name)
+    def __init__(self, T_world_base: np.ndarray) -> None:
+        self.T_world_base = T_world_base
+        self.T_world_cam = np.eye(4)
+        self.generation, self.seed, self.t_ns, self.realtime = 1, 0, 0, True
 
-    s = Script(tmp_path)
-    tap = Tap(NextHeadset())
-    s.session.devices.headset = tap
-    tap.next = s.sample(tcp(0.30, 0.10, 0.20))
-    assert s.session.poll() is not None and not tap.link.waits
+    def step(self, dt_s: float) -> None:
+        pass
+
+    def describe(self) -> dict[str, object]:
+        return {"seed": self.seed}
 
 
 def test_the_table_plane_comes_from_the_config_or_the_mock_world(tmp_path):
@@ -321,11 +348,54 @@ def test_the_table_plane_comes_from_the_config_or_the_mock_world(tmp_path):
         return s.tracker.monitor.config.table_z
 
     headset = FakeHeadset()
-    none = SimpleNamespace(headset=headset, camera=None, robot=None, world=None)
-    assert monitor_table(none) is None  # no calibration of a table: no plane
-    assert monitor_table(none, table_z_m=-0.02) == -0.02
+    assert monitor_table(Devices(headset)) is None  # no calibration of a table: no plane
+    assert monitor_table(Devices(headset), table_z_m=-0.02) == -0.02
     T = np.eye(4)
     T[2, 3] = 0.03  # the mock's base stands on its table top (z = 0) ... here 3 cm above it
-    mock = SimpleNamespace(headset=headset, camera=None, robot=None,
-                           world=SimpleNamespace(T_world_base=T))
-    assert monitor_table(mock) == pytest.approx(-0.03)
+    assert monitor_table(Devices(headset, world=FakeWorld(T))) == pytest.approx(-0.03)
+
+
+def test_keyboard_presses_are_injected_into_the_processed_samples(tmp_path):
+    s = Script(tmp_path)
+    home = tcp(0.30, 0.10, 0.20)
+    s.run(0.3, home)
+    first = s.headset.feedback[-1].solution_index
+    s.session.inject_controller(ControllerState(trigger=1.0))
+    s.run(0.1, home)
+    assert s.headset.feedback[-1].solution_index != first
+    before = s.session.T_world_base.copy()
+    s.session.inject_controller(ControllerState(grip=1.0, joystick=(0.0, 1.0)), samples=36)
+    s.run(1.0, home)  # 36 samples of 1/72 s forward at 0.1 m/s: 5 cm
+    moved = s.session.T_world_base[:3, 3] - before[:3, 3]
+    assert moved[0] == pytest.approx(0.05, abs=1e-6)
+
+
+def test_status_is_a_snapshot_of_state_track_feedback_and_recording(tmp_path):
+    s = Script(tmp_path)
+    assert s.session.status().state == "connecting" and s.session.status().track is None
+    home = tcp(0.30, 0.10, 0.20)
+    s.run(0.2, home, y=True)
+    s.run(1.0, home)
+    st = s.session.status()
+    assert st.state == "tracking" and st.track is not None and st.track.q is not None
+    assert st.feedback == s.headset.feedback[-1] and st.recording is not None
+    assert st.recording.frames >= 9 and st.recording.missed_steps == 0
+    s.run(0.3, None, silent=True)
+    assert s.session.status().state == "stale" and s.session.status().recording.paused
+
+
+def test_grid_steps_with_no_sample_are_counted_as_drops(tmp_path):
+    """A loop that falls behind must not silently re-anchor the 10 Hz grid (issue 14)."""
+    s = Script(tmp_path, stale_s=1.0)
+    home = tcp(0.30, 0.10, 0.20)
+    s.run(0.2, home, y=True)
+    s.run(1.0, home)
+    for _ in range(8):  # a starved loop: one sample every 250 ms (2.5 grid periods)
+        s.t += 250_000_000
+        s.headset.next = s.sample(home)
+        s.session.poll()
+    st = s.session.status().recording
+    assert st is not None and st.missed_steps >= 8 and st.achieved_rate_hz < 9.0
+    rec = s.session.stop_recording()
+    stopped = [e for e in s.drain() if isinstance(e, RecordingStopped)]
+    assert rec is not None and rec.drops == stopped[0].missed_steps == st.missed_steps

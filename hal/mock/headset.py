@@ -8,7 +8,7 @@ from hal.base import HeadsetLink
 from hal.errors import DeviceTimeoutError
 from hal.mock.config import MockHeadsetConfig
 from hal.mock.world import MockWorld
-from hal.types import EgocentricImage, HeadsetSample
+from hal.types import EgocentricImage, Feedback, HeadsetSample
 
 
 class MockHeadset(HeadsetLink):
@@ -59,7 +59,11 @@ class MockHeadset(HeadsetLink):
             return None
         return last
 
-    def send_feedback(self, feedback: dict[str, object]) -> None:
+    def clock_ns(self) -> int:
+        """The world clock [ns]: the mock operator's samples are stamped on it."""
+        return self.world.t_ns
+
+    def send_feedback(self, feedback: Feedback) -> None:
         self._require_connected()
         self.feedback_count += 1
         self.world.operator.on_feedback(feedback)

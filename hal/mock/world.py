@@ -13,6 +13,7 @@ console's monotonic clock. Physics runs in fixed 4 ms substeps either way.
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 
@@ -73,12 +74,14 @@ class MockWorld:
         self._lock = threading.RLock()
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
+        self._generation = 0
         self.reset(self.config.seed)
 
     # ------------------------------------------------------------ episode
     def reset(self, seed: int | None = None) -> None:
         """Start a new episode: new object poses, base pose, camera jitter and operator habits."""
         with self._lock:
+            self._generation += 1
             self.seed = self.config.seed if seed is None else int(seed)
             rng = np.random.default_rng(self.seed)
             self._noise_rng = np.random.default_rng([self.seed, 1])
@@ -116,6 +119,20 @@ class MockWorld:
     @property
     def task(self) -> str:
         return self.config.task
+
+    @property
+    def generation(self) -> int:
+        """How many times the world was (re)started (1 after construction): each is a new
+        set-up with its own base and camera poses."""
+        return self._generation
+
+    @property
+    def realtime(self) -> bool:
+        return self.config.realtime
+
+    def describe(self) -> dict[str, object]:
+        """The world's settings and the seed of the running episode (stored with episodes)."""
+        return {**dataclasses.asdict(self.config), "seed": self.seed}
 
     # --------------------------------------------------------------- time
     def step(self, dt_s: float) -> None:

@@ -11,7 +11,7 @@ from hal.quest.config import QuestConfig
 from hal.quest.health import LinkHealth
 from hal.quest.server import HeadsetServer
 from hal.quest.static import ModelProvider
-from hal.types import EgocentricImage, HeadsetSample
+from hal.types import EgocentricImage, Feedback, HeadsetSample, LinkStatus
 
 #: The WebXR page's build, served by default when it was built (``npm run build``).
 WEBXR_DIST = Path(__file__).resolve().parent / "webxr" / "dist"
@@ -75,14 +75,21 @@ class QuestHeadsetLink(HeadsetLink):
         self._require_connected()
         return self.server.read_image(max_age_s)
 
-    def send_feedback(self, feedback: dict[str, object]) -> None:
-        """Answer the last sample read; keys in hal.quest.feedback. Bad keys raise ValueError."""
+    def send_feedback(self, feedback: Feedback) -> None:
+        """Answer the last sample read (encoded by ``hal.quest.feedback``)."""
         self._require_connected()
-        self.server.send_feedback(dict(feedback))
+        self.server.send_feedback(feedback)
 
     @property
     def stale(self) -> bool:
         return not self.is_connected or self.server.stale
 
     def health(self) -> LinkHealth:
+        """Everything the server measures (rates, round trips, counters)."""
         return self.server.health()
+
+    def link_status(self) -> LinkStatus:
+        h = self.server.health()
+        rtt_ms = h.rtt_ms_p50 if h.rtt_ms_p50 is not None else h.ping_rtt_ms
+        return LinkStatus(connected=h.connected, stale=self.stale, rate_hz=h.rate_hz,
+                          rtt_s=None if rtt_ms is None else rtt_ms / 1000)  # fmt: skip

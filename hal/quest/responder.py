@@ -11,7 +11,10 @@ from __future__ import annotations
 import threading
 from collections.abc import Sequence
 
+import numpy as np
+
 from hal.quest.server import HeadsetServer
+from hal.types import Feedback, RecordingState
 
 Q_HOME = (0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0)
 
@@ -21,7 +24,7 @@ class Responder:
 
     def __init__(self, server: HeadsetServer, q: Sequence[float] = Q_HOME) -> None:
         self.server = server
-        self.q = list(q)
+        self.q = np.asarray(q, dtype=np.float64)
         self.recording = False
         self.answered = 0
         self._stop = threading.Event()
@@ -43,8 +46,7 @@ class Responder:
                 self.recording = True
             elif sample.controller.x:
                 self.recording = False
-            self.server.send_feedback(
-                {"q": self.q, "state": "tracking", "solution_index": 0, "n_solutions": 1,
-                 "recording": self.recording}
-            )  # fmt: skip
+            recording = RecordingState.RECORDING if self.recording else RecordingState.IDLE
+            self.server.send_feedback(Feedback(q=self.q, solution_index=0, n_solutions=1,
+                                               recording=recording))  # fmt: skip
             self.answered += 1

@@ -34,7 +34,7 @@ from hal.quest.health import LinkHealth
 from hal.quest.static import ModelProvider, StaticSite
 from hal.quest.store import LatestStore
 from hal.quest.tls import generate_certificate, server_context
-from hal.types import EgocentricImage, HeadsetSample
+from hal.types import EgocentricImage, Feedback, HeadsetSample
 
 log = logging.getLogger(__name__)
 
@@ -349,18 +349,17 @@ class HeadsetServer:
         self._require_running()
         return self._store.image(max_age_s)
 
-    def send_feedback(self, feedback: dict[str, Any]) -> bool:
+    def send_feedback(self, feedback: Feedback) -> bool:
         """Answer the last sample read (on its connection, echoing its seq and headset time).
 
         It also becomes what the server repeats to samples superseded from now on.
 
-        Raises ValueError for a bad feedback dict. Returns False (and counts it) when there is
-        nothing to answer, its connection is gone, or the headset is not keeping up.
+        Returns False (and counts it) when there is nothing to answer, its connection is gone,
+        or the headset is not keeping up.
         """
         self._require_running()
         answered = self._store.answered()
         if answered is None:
-            feedback_message(0, 0, 0, 0, feedback)  # still validate the caller's dict
             self._store.count("feedback_dropped")
             return False
         sample, conn, open_conn = answered

@@ -1,19 +1,22 @@
 """What a HeadsetSimulator plays: any object yielding HeadsetSamples (mock operator, a script).
 
 A ``SampleSource`` advances by ``dt`` [s] per sample, may give egocentric JPEGs, and hears the
-feedback the console sends back. ``as_source`` adapts a MockWorld (``step``/``headset_sample``/
-``render_egocentric``/``operator.on_feedback``/``operator.done``) or a plain callable.
+feedback the console sends back (``hal.types.Feedback``). ``as_source`` adapts a MockWorld
+(``WorldSource``) or a plain callable.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from hal.types import HAND_JOINT_NAMES, ControllerState, EgocentricImage, HeadsetSample
+from hal.types import HAND_JOINT_NAMES, ControllerState, EgocentricImage, Feedback, HeadsetSample
+
+if TYPE_CHECKING:
+    from hal.mock.world import MockWorld
 
 
 @runtime_checkable
@@ -26,28 +29,34 @@ class SampleSource(Protocol):
     def next_image(self) -> EgocentricImage | bytes | None:
         """An egocentric JPEG now (or None)."""
 
-    def on_feedback(self, feedback: dict[str, Any]) -> None:
-        """The console's feedback (hal.quest.feedback.feedback_dict keys)."""
+    def on_feedback(self, feedback: Feedback) -> None:
+        """The console's feedback (decoded by ``hal.quest.feedback.decode_feedback``)."""
 
 
 class WorldSource:
-    """The mock operator of a ``hal.mock.MockWorld``: steps the world, plays its headset."""
+    """The mock operator of a ``hal.mock.MockWorld``: steps the world, plays its headset.
 
-    def __init__(self, world: Any) -> None:
+    looping: when the operator's episode ends, restart the world with the next seed (a new
+    set-up: its own base and camera poses) instead of ending the stream."""
+
+    def __init__(self, world: MockWorld, looping: bool = False) -> None:
         self.world = world
+        self.looping = looping
 
     def next_sample(self, dt: float) -> HeadsetSample | None:
         self.world.step(dt)
-        if getattr(self.world.operator, "done", False):
-            return None
-        sample: HeadsetSample = self.world.headset_sample()
-        return sample
+        if self.world.operator.done:
+            if not self.looping:
+                return None
+            self.world.reset(self.world.seed + 1)
+            self.world.step(dt)
+        return self.world.headset_sample()
 
     def next_image(self) -> EgocentricImage | bytes | None:
         image: EgocentricImage | bytes | None = self.world.render_egocentric()
         return image
 
-    def on_feedback(self, feedback: dict[str, Any]) -> None:
+    def on_feedback(self, feedback: Feedback) -> None:
         self.world.operator.on_feedback(feedback)
 
 
@@ -57,7 +66,7 @@ class CallableSource:
     def __init__(
         self,
         fn: Callable[[float], HeadsetSample | None],
-        on_feedback: Callable[[dict[str, Any]], None] | None = None,
+        on_feedback: Callable[[Feedback], None] | None = None,
     ) -> None:
         self.fn = fn
         self._on_feedback = on_feedback
@@ -68,16 +77,18 @@ class CallableSource:
     def next_image(self) -> EgocentricImage | bytes | None:
         return None
 
-    def on_feedback(self, feedback: dict[str, Any]) -> None:
+    def on_feedback(self, feedback: Feedback) -> None:
         if self._on_feedback is not None:
             self._on_feedback(feedback)
 
 
 def as_source(obj: Any) -> SampleSource:
     """A SampleSource from a source, a MockWorld-like object, or a callable."""
+    from hal.mock.world import MockWorld  # late: the mock world is a heavy import
+
     if isinstance(obj, SampleSource):
         return obj
-    if hasattr(obj, "headset_sample") and hasattr(obj, "step"):
+    if isinstance(obj, MockWorld):
         return WorldSource(obj)
     if callable(obj):
         return CallableSource(obj)
@@ -111,7 +122,7 @@ class ScriptedOperator:
     ) -> None:
         self.t = 0.0
         self.seconds = seconds
-        self.feedback: list[dict[str, Any]] = []
+        self.feedback: list[Feedback] = []
         self._frames = _jpeg_frames(8, *image_size)
         self._n_images = 0
         self._seq = 0
@@ -147,7 +158,7 @@ class ScriptedOperator:
         return EgocentricImage(seq=self._n_images, headset_t_ns=int(self.t * 1e9), t_ns=0,
                                jpeg=jpeg, T_head=self._T_head())  # fmt: skip
 
-    def on_feedback(self, feedback: dict[str, Any]) -> None:
+    def on_feedback(self, feedback: Feedback) -> None:
         if len(self.feedback) < 10_000:
             self.feedback.append(feedback)
 
