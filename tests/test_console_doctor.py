@@ -2,16 +2,57 @@
 
 from __future__ import annotations
 
+import json
 import socket
 from pathlib import Path
 
+import numpy as np
+
 from console.cli import main
-from console.commands.doctor import run_checks
+from console.commands.doctor import Check, TickWork, check_machine, run_checks, summary_line
+from sessions.episode import Calibration
 
 
 def test_mock_world_passes(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
     assert main(["doctor", "--data-dir", str(tmp_path)]) == 0
-    assert "all checks passed" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "problem(s) to fix" not in out
+    # the machine check ran (its verdict depends on this machine's load, not asserted here)
+    assert "deploy loop" in out and "live loop" in out and "cpu load" in out
+
+
+def test_a_machine_too_slow_or_too_busy_for_the_loop_rates_is_warned_about() -> None:
+    slow = {c.name: c for c in check_machine(TickWork(deploy_s=0.03, live_s=0.02), 5.2, 2)}
+    assert (
+        slow["deploy loop"].status == "warn"
+        and "cannot hold the rate" in slow["deploy loop"].detail
+    )
+    assert "30.0 ms of work per 40 ms tick" in slow["deploy loop"].detail
+    assert slow["live loop"].status == "ok"
+    assert slow["cpu load"].status == "warn" and "5.2 on 2 core(s)" in slow["cpu load"].detail
+    quiet = check_machine(TickWork(deploy_s=0.004, live_s=0.02), 0.3, 2)
+    assert all(c.status == "ok" for c in quiet)
+    assert summary_line(list(slow.values())).startswith("no problem to fix; 2 warning(s)")
+    assert summary_line(quiet) == "all checks passed"
+
+
+def test_real_devices_without_a_camera_calibration_do_not_pass(tmp_path: Path) -> None:
+    """It said "all checks passed" with no calibration at all for real devices."""
+    hal = tmp_path / "hal.toml"
+    hal.write_text('[hal.camera]\ntype = "realsense"\n')
+    checks = {c.name: c for c in run_checks(str(hal), tmp_path, machine=False)}
+    calib = checks["calibration"]
+    assert calib.status == "warn" and "T_world_cam" in calib.detail and "--calibration" in calib.fix
+    assert summary_line([calib, Check("disk space", "ok", "")]) != "all checks passed"
+    (tmp_path / "calibration").mkdir()
+    (tmp_path / "calibration" / "set-a.json").write_text('{"T_track_base": []}')  # not this kind
+    T = np.eye(4)
+    T[:3, 3] = (1.0, 0.0, 0.5)
+    c = Calibration(T_world_cam=T)
+    (tmp_path / "calibration" / "lab.json").write_text(json.dumps(c.to_dict()))
+    checks = {c.name: c for c in run_checks(str(hal), tmp_path, machine=False)}
+    assert checks["calibration"].status == "ok" and "lab.json" in checks["calibration"].detail
+    assert "calibration" not in {c.name for c in run_checks(None, tmp_path, machine=False)}
 
 
 def test_unreachable_robot_and_busy_port_say_what_to_fix(tmp_path: Path) -> None:
@@ -22,7 +63,7 @@ def test_unreachable_robot_and_busy_port_say_what_to_fix(tmp_path: Path) -> None
         hal = tmp_path / "hal.toml"
         hal.write_text(f'[hal.robot]\ntype = "ur"\nhost = "127.0.0.9"\n'
                        f'[hal.headset]\ntype = "quest"\nport = {port}\n')  # fmt: skip
-        checks = {c.name: c for c in run_checks(str(hal), tmp_path)}
+        checks = {c.name: c for c in run_checks(str(hal), tmp_path, machine=False)}
     rtde = checks["robot RTDE"]
     assert rtde.status == "fail" and "127.0.0.9:30004" in rtde.detail
     assert checks["headset port"].status == "fail" and "port" in checks["headset port"].fix
@@ -31,5 +72,5 @@ def test_unreachable_robot_and_busy_port_say_what_to_fix(tmp_path: Path) -> None
 def test_bad_config_is_one_clear_failure(tmp_path: Path) -> None:
     hal = tmp_path / "hal.toml"
     hal.write_text('[hal.robot]\ntype = "kuka"\n')
-    (check,) = run_checks(str(hal), tmp_path)
+    (check,) = run_checks(str(hal), tmp_path, machine=False)
     assert check.status == "fail" and "kuka" in check.detail and "mock" in check.detail

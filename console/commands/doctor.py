@@ -5,8 +5,12 @@ from __future__ import annotations
 import argparse
 import datetime
 import importlib
+import json
+import os
 import shutil
 import socket
+import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -15,6 +19,11 @@ from console.cli import add_common, emit
 
 #: Below this much free space in the data folder [bytes], recording is at risk (~0.3 MB/frame).
 MIN_FREE_BYTES = 5 * 1024**3
+
+#: The loops' periods [s] (deployment 25 Hz, collection 10 Hz) and the share of a period their
+#: own per-tick work may take before the rest (camera, link, policy, Python) makes them late.
+LOOP_PERIODS_S = {"deploy loop": 1 / 25, "live loop": 1 / 10}
+TICK_SHARE = 0.5
 
 
 @dataclass(frozen=True)
@@ -132,7 +141,109 @@ def check_disk(root: Path) -> Check:
     return Check("disk space", "ok", f"{gb:.1f} GiB free in {root}")
 
 
-def run_checks(hal_path: str | None, root: Path) -> list[Check]:
+@dataclass(frozen=True)
+class TickWork:
+    """Median time [s] of each real-time loop's own per-tick work on this machine."""
+
+    deploy_s: float
+    live_s: float
+
+
+def _median_s(fn: Callable[[], object], n: int) -> float:
+    times = []
+    for _ in range(n):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return sorted(times)[n // 2]
+
+
+def measure_tick_work(n: int = 15) -> TickWork:
+    """Time the work each loop does per tick, on a 640x480 depth frame of a table at 0.9 m:
+    the deploy gate (self and environment collision) plus a fifth of an environment rebuild
+    (every 5 ticks), and the live loop's feasibility step (IK, limits, collisions) plus one
+    rebuild (a new depth frame each 10 Hz tick)."""
+    import numpy as np
+
+    from core.collision import Environment, RobotCollision
+    from core.feasibility import FeasibilityMonitor
+    from core.kinematics import fk
+    from core.robot import DEFAULT_TCP, Q_HOME
+    from core.safety import SafetyGate
+
+    depth = np.full((480, 640), 0.9)
+    K = np.array([[600.0, 0, 320], [0, 600.0, 240], [0, 0, 1]])
+    T_base_cam = np.eye(4)
+    T_base_cam[:3, 3] = (0.3, 0.0, 0.9)
+    T_base_cam[:3, :3] = np.diag([1.0, -1.0, -1.0])  # looking down at the table
+    env = Environment.from_depth(depth, K, T_base_cam)
+    gate = SafetyGate(None, RobotCollision(), env)
+    q = np.asarray(Q_HOME, np.float64)
+    monitor = FeasibilityMonitor()
+    monitor.reset(q)
+    monitor.set_environment(env)
+    T = fk(q, DEFAULT_TCP)
+    clock = [0]
+
+    def live_step() -> None:
+        clock[0] += 100_000_000
+        monitor.step(T, clock[0])
+
+    rebuild_s = _median_s(lambda: Environment.from_depth(depth, K, T_base_cam), max(3, n // 3))
+    gate_s = _median_s(lambda: gate.check(q, q), n)
+    return TickWork(gate_s + rebuild_s / 5, _median_s(live_step, n) + rebuild_s)
+
+
+def check_machine(work: TickWork, load_1min: float, cores: int) -> list[Check]:
+    """Can this machine hold the loop rates? Each loop's per-tick work against TICK_SHARE of
+    its period, and the load average against the cores."""
+    out = []
+    for (name, period), used in zip(LOOP_PERIODS_S.items(), (work.deploy_s, work.live_s),
+                                    strict=True):  # fmt: skip
+        budget = TICK_SHARE * period
+        detail = (f"{used * 1e3:.1f} ms of work per {period * 1e3:.0f} ms tick "
+                  f"(budget {budget * 1e3:.0f} ms)")  # fmt: skip
+        if used > budget:
+            out.append(Check(name, "warn", detail + ": this machine cannot hold the rate",
+                             "stop other work on this machine, or use a faster one; a real "
+                             "robot's loop stops when it overruns its tick"))  # fmt: skip
+        else:
+            out.append(Check(name, "ok", detail))
+    load = f"load average {load_1min:.1f} on {cores} core(s)"
+    if load_1min > cores:
+        out.append(Check("cpu load", "warn", load + ": the real-time loops will run late",
+                         "stop or nice other work (training from the console is niced); "
+                         "the dry run is unaffected"))  # fmt: skip
+    else:
+        out.append(Check("cpu load", "ok", load))
+    return out
+
+
+def check_calibration(hal: Any, root: Path) -> Check | None:
+    """Real cameras and robots know nothing of each other: deployment needs a recorded
+    calibration (T_world_base, T_world_cam). None for the mock world, which places them."""
+    if hal.camera.type == "mock" and hal.robot.type == "mock":
+        return None
+    from sessions.episode import Calibration
+
+    folder = root / "calibration"
+    found = []
+    for path in sorted(folder.glob("*.json")) if folder.is_dir() else ():
+        try:
+            c = Calibration.from_dict(json.loads(path.read_text()))
+        except (ValueError, KeyError, TypeError):
+            continue  # another kind of file (a collection set's base placement)
+        if c.T_world_cam is not None:
+            found.append(path.name)
+    if found:
+        return Check("calibration", "ok", f"camera calibration(s) in {folder}: {', '.join(found)}")
+    return Check("calibration", "warn",
+                 f"no camera calibration (T_world_cam) in {folder} for the real devices",
+                 "calibrate the external camera and the robot base, save the JSON there and "
+                 "pass it to `armimic deploy --calibration FILE`")  # fmt: skip
+
+
+def run_checks(hal_path: str | None, root: Path, machine: bool = True) -> list[Check]:
     from hal.config import load_hal_config
 
     try:
@@ -141,7 +252,12 @@ def run_checks(hal_path: str | None, root: Path) -> list[Check]:
         return [Check("hal config", "fail", str(exc), "fix the file, or run without --hal (mock)")]
     checks = [Check("hal config", "ok", hal.source)]
     checks += check_headset(hal.headset) + check_camera(hal.camera) + check_robot(hal.robot)
+    calibration = check_calibration(hal, root)
+    if calibration is not None:
+        checks.append(calibration)
     checks.append(check_disk(root))
+    if machine:
+        checks += check_machine(measure_tick_work(), os.getloadavg()[0], os.cpu_count() or 1)
     if not port_free("127.0.0.1", 7000):
         checks.append(Check("meshcat port", "warn", "127.0.0.1:7000 in use",
                             "the 3D preview will pick another port; see the address in the console"))  # fmt: skip  # noqa: E501
@@ -154,12 +270,23 @@ def run_checks(hal_path: str | None, root: Path) -> list[Check]:
     return checks
 
 
+def summary_line(checks: list[Check]) -> str:
+    """ "all checks passed" only when nothing failed and nothing warned."""
+    failed = [c for c in checks if c.status == "fail"]
+    warned = [c for c in checks if c.status == "warn"]
+    if failed:
+        return f"{len(failed)} problem(s) to fix"
+    if warned:
+        return f"no problem to fix; {len(warned)} warning(s): {', '.join(c.name for c in warned)}"
+    return "all checks passed"
+
+
 def run(args: argparse.Namespace) -> int:
     from sessions.paths import data_dir
 
     checks = run_checks(args.hal, data_dir(args.data_dir))
-    failed = [c for c in checks if c.status == "fail"]
-    summary = f"{len(failed)} problem(s) to fix" if failed else "all checks passed"
+    failed = any(c.status == "fail" for c in checks)
+    summary = summary_line(checks)
     emit(args, {"checks": [asdict(c) for c in checks], "ok": not failed},
          "\n".join(c.line for c in checks) + f"\n{summary}")  # fmt: skip
     return 1 if failed else 0
