@@ -220,3 +220,113 @@ def test_arm_holds_while_the_gripper_closes_then_goes_on(rig) -> None:
         ticks.append(no_wait.tick().tick)
         world.step(0.04)
     assert ticks == list(range(ticks[0], ticks[0] + 20))  # never held
+
+
+# ---- running the loop: wall clock, simulated clock, the CLI ----------------------------------
+
+
+class FakeClock:
+    """A wall clock [s] that only moves when told (``sleep`` advances it)."""
+
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+    def sleep(self, s: float) -> None:
+        self.t += s
+
+
+def test_a_real_robot_loop_that_overruns_its_tick_says_so_and_stops(rig) -> None:
+    from learning.deploy.realtime import EndReason, run_realtime
+
+    world, robot, *_ = rig
+    loop, gate = make(*rig)
+    clock = FakeClock()
+
+    def on_tick(r) -> None:  # type: ignore[no-untyped-def]
+        world.step(0.04)
+        if r.tick == 4:
+            clock.t += 0.13  # the machine stalls for 130 ms during tick 4
+
+    summary = run_realtime(loop, 10.0, on_tick, clock, clock.sleep)
+    assert summary.reason is EndReason.OVERRUN and not summary.clean
+    assert "control loop overran its 40 ms tick: 1" in summary.end and summary.ticks == 6
+    assert gate.refusals[-1].detail.startswith("control loop overran its 40 ms tick")
+    world.step(0.2)
+    assert np.allclose(robot.read_state().qd, 0.0, atol=1e-6)  # stopped
+
+
+def test_late_ticks_within_the_limit_are_counted_not_stopped(rig) -> None:
+    from learning.deploy.realtime import EndReason, run_realtime
+
+    world, *_ = rig
+    loop, _ = make(*rig)
+    clock = FakeClock()
+
+    def on_tick(r) -> None:  # type: ignore[no-untyped-def]
+        world.step(0.04)
+        clock.t += 0.05 if r.tick % 3 == 0 else 0.0  # 50 ms ticks now and then: late, not lost
+
+    summary = run_realtime(loop, 1.0, on_tick, clock, clock.sleep)
+    assert summary.reason is EndReason.DURATION and summary.late_ticks > 0
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):  # type: ignore[no-untyped-def]
+    from tests.deploy_fixtures import tiny_checkpoint
+
+    return tiny_checkpoint(tmp_path_factory.mktemp("ckpt"))
+
+
+@pytest.fixture
+def small_hal(tmp_path):  # type: ignore[no-untyped-def]
+    from tests.deploy_fixtures import SMALL_WORLD_HAL
+
+    hal = tmp_path / "hal.toml"
+    hal.write_text(SMALL_WORLD_HAL)
+    return hal
+
+
+def test_cli_mock_dry_run_passes_on_a_starved_host(checkpoint, small_hal, monkeypatch, capsys):  # type: ignore[no-untyped-def]
+    """`armimic deploy --robot mock` on a machine far too slow for 25 Hz: the dry run runs on
+    the mock world's clock, sends its commands and ends by its duration, exit 0 (on the wall
+    clock it stopped 'stale' on its first tick, or found no egocentric image)."""
+    import json
+
+    from console.cli import main
+    from tests.deploy_fixtures import slow_host
+
+    slow_host(monkeypatch)
+    argv = ["deploy", "--checkpoint", str(checkpoint), "--robot", "mock", "--hal", str(small_hal),
+            "--duration", "0.4", "--json"]  # fmt: skip
+    assert main(argv) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["reason"] == "duration" and out["simulated"] and out["refusals"] == []
+    assert out["ticks"] == 10 and out["commands"] >= 8
+
+
+def test_ctrl_c_is_a_normal_end_exit_0_and_no_refusal(checkpoint, small_hal, monkeypatch, capsys):  # type: ignore[no-untyped-def]
+    import json
+    import signal
+
+    from console.cli import main
+    from learning.deploy.policy import PolicyRunner
+    from tests.deploy_fixtures import gentle_chunk
+
+    calls = []
+
+    def interrupted(self: PolicyRunner, obs: Observation) -> np.ndarray:
+        calls.append(obs.t_ns)
+        if len(calls) == 2:  # the operator presses Ctrl-C while the second chunk is planned
+            signal.raise_signal(signal.SIGINT)
+        return gentle_chunk(obs)
+
+    monkeypatch.setattr(PolicyRunner, "predict", interrupted)
+    argv = ["deploy", "--checkpoint", str(checkpoint), "--robot", "mock", "--hal", str(small_hal),
+            "--duration", "5", "--json"]  # fmt: skip
+    assert main(argv) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["reason"] == "stop_request" and out["refusals"] == []
+    assert out["end"] == "stop_request: stop requested" and 25 < out["ticks"] < 125
