@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from console.models import LinkHealth, LiveEvent, LiveStatus, Severity
+from console.models import MOCK_OPERATOR, LinkHealth, LiveEvent, LiveStatus, Severity
 from console.preview import PreviewScene
 from console.services import EventSink, StatusSink
 from hal.base import Device
@@ -181,7 +181,9 @@ class SessionLive:
             if not dev.is_connected:
                 self._connect(dev, dev is devices.robot, on_event)
         task = world.task if world is not None else "pickplace"
-        config = live_config(task=task, data_dir=str(self.data_dir), realtime=True)
+        operator = MOCK_OPERATOR if self.simulated is not None else ""  # its own takes (Y)
+        config = live_config(task=task, operator=operator, data_dir=str(self.data_dir),
+                             realtime=True)  # fmt: skip
         self.session = LiveSession(devices, config, store=EpisodeStore(self.data_dir))
         self._set_count = sum(r.collection_set == config.collection_set
                               for r in self.session.store.list(task=task))  # fmt: skip
@@ -220,7 +222,7 @@ class SessionLive:
         return self.session is not None and self.session.capture is not None
 
     def start_recording(self) -> str:
-        capture = self._session().start_recording()
+        capture = self._session().start_recording(operator="")  # the user's, not the mock's
         return f"recording {capture.id}"
 
     def stop_recording(self) -> str:

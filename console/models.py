@@ -12,6 +12,10 @@ from typing import Literal
 #: How loud a message is (the same words as textual's notification severities).
 Severity = Literal["information", "warning", "error"]
 
+#: The operator stored with the episodes that the console's simulated operator takes by itself
+#: (its Y) on the mock world, so Episodes tells them from the ones the user started (r).
+MOCK_OPERATOR = "mock operator"
+
 
 @dataclass(frozen=True, slots=True)
 class LinkHealth:

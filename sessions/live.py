@@ -560,9 +560,11 @@ class LiveSession:
         return ProcessedSample(now, feedback, recorded, True)
 
     # ---- recording -------------------------------------------------------------------------
-    def start_recording(self, t_ns: int | None = None) -> EpisodeCapture:
+    def start_recording(self, t_ns: int | None = None,
+                        operator: str | None = None) -> EpisodeCapture:  # fmt: skip
         """Begin an episode now (Y); a no-op returning the current one when already recording.
-        Raises RecordingError (e.g. ``DiskFullError``) when the recorder cannot start."""
+        operator: who takes it (None: ``config.operator``). Raises RecordingError (e.g.
+        ``DiskFullError``) when the recorder cannot start."""
         with self._lock:
             self._follow_world()
             if self.capture is not None:
@@ -570,7 +572,8 @@ class LiveSession:
             t = int(t_ns if t_ns is not None else self.clock())
             self.capture = EpisodeCapture.open(
                 self.store, task=self.config.task, modality=self.config.modality,
-                calibration=self.calibration(), t0_ns=t, operator=self.config.operator,
+                calibration=self.calibration(), t0_ns=t,
+                operator=self.config.operator if operator is None else operator,
                 collection_set=self.config.collection_set, rate_hz=self.config.rate_hz,
                 world={} if self.world is None else self.world.describe(),
                 devices=self._device_names(), config=self.config.recorder,

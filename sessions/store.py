@@ -192,7 +192,8 @@ class EpisodeStore:
 
     # ---- queries -------------------------------------------------------------------------
     def get(self, episode_id: str) -> EpisodeRecord:
-        """The episode with this id or unique id prefix (trashed ones included)."""
+        """The episode with this id, unique id prefix or else unique id suffix (trashed ones
+        included)."""
         return self._row_to_record(self._resolve(episode_id))
 
     def list(self, task: str | None = None, modality: str | None = None,
@@ -498,6 +499,12 @@ class EpisodeStore:
                                         f"{', '.join(r['id'] for r in rows[:10])}")  # fmt: skip
         with self._lock:
             ids = [r[0] for r in self._db.execute("SELECT id FROM episodes")]
+        tails = [i for i in ids if i.endswith(episode_id)]  # the console shows id suffixes
+        if len(tails) > 1:
+            raise AmbiguousEpisodeError(f"episode id {episode_id!r} is ambiguous: "
+                                        f"{', '.join(tails[:10])} end with it")  # fmt: skip
+        if tails:
+            return self._resolve(tails[0])
         close = difflib.get_close_matches(episode_id, ids, n=3, cutoff=0.5)
         hint = f"; did you mean {', '.join(close)}?" if close else f" ({len(ids)} episodes indexed)"
         raise EpisodeNotFoundError(f"no episode with id {episode_id!r}{hint}")
