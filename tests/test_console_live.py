@@ -175,10 +175,12 @@ async def test_mock_world_through_the_real_link_records_by_keyboard(data_dir: Pa
 
 
 @pytest.mark.slow
-async def test_a_stored_base_calibration_is_used_at_start(data_dir: Path) -> None:
-    """A base saved by an earlier session must not break the start (it is a numpy array)."""
+async def test_the_mock_world_base_beats_a_stored_one(data_dir: Path) -> None:
+    """A base stored by an earlier session belongs to another set-up: the mock world's own is
+    the calibration (the console recorded a stale one: 3 of 4 episodes did not replay)."""
     import numpy as np
 
+    from console.live_backend import SessionLive
     from console.services import build_services
     from hal.mock.world import MockWorld, WorldConfig
     from sessions.base_calibration import save_base
@@ -191,7 +193,13 @@ async def test_a_stored_base_calibration_is_used_at_start(data_dir: Path) -> Non
     try:
         async with app.run_test(size=(80, 24)) as pilot:
             await live_screen_streaming(pilot)
-            session = services.live.session  # type: ignore[attr-defined]
-            assert np.allclose(session.config.T_track_base, T_base)
+            live = services.live
+            assert isinstance(live, SessionLive) and live.session is not None
+            world = live.session.world
+            assert world is not None
+            cal = live.session.calibration()
+            assert cal.T_track_world is not None
+            np.testing.assert_allclose(cal.T_track_world @ cal.T_world_base, world.T_world_base,
+                                       atol=1e-9)  # fmt: skip
     finally:
         services.close()
