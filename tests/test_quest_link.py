@@ -14,6 +14,7 @@ from hal.quest.link import QuestHeadsetLink
 from hal.quest.responder import Responder
 from hal.quest.simulator import HeadsetSimulator, SimulatorRefusedError, next_frame_ns
 from hal.quest.sources import ScriptedOperator
+from hal.types import Feedback
 
 
 def test_registry_builds_quest_link() -> None:
@@ -60,8 +61,7 @@ def test_link_sample_image_feedback_health() -> None:
             for _ in range(2000):  # bounded: about 20 s at most
                 sample = link.read_next(0.01)
                 if sample is not None:
-                    link.send_feedback({"q": np.zeros(6), "state": "tracking",
-                                        "solution_index": 0, "n_solutions": 8})  # fmt: skip
+                    link.send_feedback(Feedback(q=np.zeros(6), solution_index=0, n_solutions=8))
                     answered += 1
                 if answered >= 40 and link.read_image(1.0) is not None:
                     break
@@ -71,8 +71,9 @@ def test_link_sample_image_feedback_health() -> None:
     assert answered >= 40 and health.samples >= 40 and health.images >= 1
     assert health.connected is True and health.rejected == 0
     assert sim.stats.feedback >= 1 and sim.error is None
-    assert operator.feedback[0]["n_solutions"] == 8 and operator.feedback[0]["solution_index"] == 0
-    np.testing.assert_allclose(operator.feedback[0]["q"], np.zeros(6))
+    first = operator.feedback[0]
+    assert first.n_solutions == 8 and first.solution_index == 0 and first.q is not None
+    np.testing.assert_allclose(first.q, np.zeros(6))
 
 
 def test_simulator_counts_superseded_replies_apart_from_round_trips() -> None:
@@ -88,7 +89,7 @@ def test_simulator_counts_superseded_replies_apart_from_round_trips() -> None:
                 break
             if link.read_next(0.01) is not None:
                 time.sleep(0.012)  # the engine's work: slower than the 5 ms sample period
-                link.send_feedback({"q": np.zeros(6), "state": "tracking"})
+                link.send_feedback(Feedback(q=np.zeros(6)))
         health = link.health()
     stats = sim.stats
     assert sim.error is None and stats.done == "time elapsed"
@@ -97,7 +98,6 @@ def test_simulator_counts_superseded_replies_apart_from_round_trips() -> None:
     assert health.superseded == stats.superseded and health.feedback_dropped == 0
     assert len(stats.rtt_ms) == stats.feedback and len(stats.superseded_rtt_ms) == stats.superseded
     assert len(operator.feedback) == stats.feedback  # only processed feedback reaches the source
-    assert not any(fb["superseded"] for fb in operator.feedback)
 
 
 def test_frame_pacing_skips_missed_frames_and_never_bursts() -> None:

@@ -12,8 +12,8 @@ from hypothesis import strategies as st
 
 from hal.quest import poses as p_poses
 from hal.quest import protocol as p
-from hal.quest.feedback import encode_feedback, feedback_dict
-from hal.types import ControllerState
+from hal.quest.feedback import decode_feedback, encode_feedback
+from hal.types import ControllerState, Feedback, FeedbackState, RecordingState
 
 
 def rot_z(a: float) -> np.ndarray:
@@ -64,29 +64,40 @@ def test_hello_and_image_round_trip() -> None:
 def test_feedback_round_trip() -> None:
     base = rot_z(1.0)
     base[:3, 3] = (1.0, 0.5, 0.8)
-    data = encode_feedback(4, 10, 7, 123, {
-        "q": [0.1, -1.2, 1.3, 0.0, 1.57, -3.0], "state": "infeasible", "reason": "joint_limit",
-        "solution_index": 2, "n_solutions": 8, "recording": "paused", "T_track_base": base,
-        "gripper": 0.25,
-    })  # fmt: skip
-    msg = p.decode_server(data)
+    held = rot_z(-0.5)
+    held[:3, 3] = (0.3, -0.1, 0.2)
+    sent = Feedback(FeedbackState.INFEASIBLE, q=np.array([0.1, -1.2, 1.3, 0.0, 1.57, -3.0]),
+                    reason="joint_limit", solution_index=2, n_solutions=8,
+                    recording=RecordingState.PAUSED, T_track_base=base, held_T_track_tcp=held,
+                    gripper=0.25, text="hold")  # fmt: skip
+    msg = p.decode_server(encode_feedback(4, 10, 7, 123, sent))
     assert msg["solution"] == 3 and msg["echo_t"] == 123 and msg["echo_seq"] == 7
-    fb = feedback_dict(msg)
-    np.testing.assert_allclose(fb["q"], [0.1, -1.2, 1.3, 0.0, 1.57, -3.0], atol=1e-6)
-    np.testing.assert_allclose(fb["T_track_base"], base, atol=1e-6)
-    assert (fb["state"], fb["reason"], fb["solution_index"], fb["recording"]) == (
-        "infeasible", "joint_limit", 2, "paused")  # fmt: skip
+    got = decode_feedback(msg)
+    assert sent.q is not None and got.q is not None
+    np.testing.assert_allclose(got.q, sent.q, atol=1e-6)
+    assert got.T_track_base is not None and got.held_T_track_tcp is not None
+    np.testing.assert_allclose(got.T_track_base, base, atol=1e-6)
+    np.testing.assert_allclose(got.held_T_track_tcp, held, atol=1e-6)
+    assert (got.state, got.reason, got.solution_index, got.n_solutions, got.recording,
+            got.gripper, got.text) == (FeedbackState.INFEASIBLE, "joint_limit", 2, 8,
+                                       RecordingState.PAUSED, 0.25, "hold")  # fmt: skip
+
+
+@pytest.mark.parametrize("state", list(FeedbackState))
+def test_every_documented_state_decodes(state: FeedbackState) -> None:
+    msg = p.decode_server(encode_feedback(1, 1, 1, 1, Feedback(state)))
+    assert decode_feedback(msg) == Feedback(state)
 
 
 @pytest.mark.parametrize(
-    ("feedback", "word"),
-    [({"q": [0.0] * 5}, "q"), ({"state": "flying"}, "state"), ({"recording": "maybe"}, "recording"),
-     ({"solution_index": 8, "n_solutions": 8}, "solution_index"), ({"colour": 1}, "unknown"),
-     ({"q": [math.nan] * 6}, "q"), ({"gripper": 2.0}, "gripper")],
+    ("field", "value"),
+    [("state", "flying"), ("recording", "maybe"), ("q", b"\x00" * 20), ("gripper", 2.0),
+     ("n_solutions", -1)],
 )  # fmt: skip
-def test_bad_feedback_raises_naming_the_key(feedback: dict[str, object], word: str) -> None:
-    with pytest.raises(ValueError, match=word):
-        encode_feedback(1, 1, 1, 1, feedback)
+def test_bad_feedback_frame_raises_naming_the_field(field: str, value: object) -> None:
+    msg = p.decode_server(encode_feedback(1, 1, 1, 1, Feedback()))
+    with pytest.raises(ValueError, match=field):
+        decode_feedback({**msg, field: value})
 
 
 def test_webxr_mapping_is_the_documented_rotation() -> None:

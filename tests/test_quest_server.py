@@ -23,12 +23,19 @@ from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import ClientConnection, connect
 
 from hal.errors import DeviceNotConnectedError, DeviceTimeoutError
+from hal.mock.world import MockWorld, WorldConfig
 from hal.quest import protocol as p
 from hal.quest.config import QuestConfig
 from hal.quest.server import HeadsetServer
-from hal.quest.simulator import HeadsetSimulator
+from hal.quest.simulator import (
+    RECONNECT_DELAY_S,
+    RECONNECT_MAX_S,
+    HeadsetSimulator,
+    reconnect_delay_s,
+)
 from hal.quest.sources import ScriptedOperator
 from hal.quest.tls import client_context
+from hal.types import Feedback, FeedbackState, RecordingState
 from tests.polling import wait_until
 from tests.test_quest_protocol import frames, valid_sample
 
@@ -97,8 +104,9 @@ def test_sample_feedback_round_trip(server: HeadsetServer) -> None:
         sample = server.read_latest(1.0)
         assert (sample.seq, sample.headset_t_ns, sample.controller.y) == (1, 1_000_000, True)
         assert sample.hand_joints is not None and sample.hand_joints.shape == (25, 3)
-        assert server.send_feedback({"q": [0, 0, 0, 0, 0, 0], "state": "infeasible",
-                                     "reason": "speed_limit", "recording": True})  # fmt: skip
+        assert server.send_feedback(Feedback(FeedbackState.INFEASIBLE, q=np.zeros(6),
+                                             reason="speed_limit",
+                                             recording=RecordingState.RECORDING))  # fmt: skip
         reply = recv(ws)
         assert (reply["type"], reply["echo_seq"], reply["echo_t"]) == ("feedback", 1, 1_000_000)
         assert (reply["state"], reply["reason"], reply["recording"]) == (
@@ -218,9 +226,10 @@ def test_superseded_samples_answered_at_once_with_the_newest_feedback(
                     r["recording"]) == ("infeasible", None, None, 0, 0, "idle")  # fmt: skip
             assert r["text"] == "waiting for the console" and "base" not in r
         assert server.read_next(1.0).seq == 3  # type: ignore[union-attr]
-        assert server.send_feedback({"q": Q_FB, "state": "tracking", "solution_index": 1,
-                                     "n_solutions": 4, "recording": True, "gripper": 0.5,
-                                     "T_track_base": np.eye(4), "text": "ok"})  # fmt: skip
+        assert server.send_feedback(Feedback(FeedbackState.TRACKING, q=np.asarray(Q_FB),
+                                             solution_index=1, n_solutions=4,
+                                             recording=RecordingState.RECORDING, gripper=0.5,
+                                             T_track_base=np.eye(4), text="ok"))  # fmt: skip
         processed = recv(ws)
         assert processed["echo_seq"] == 3 and "superseded" not in processed
         assert (processed["state"], processed["solution"], processed["text"]) == (
@@ -239,7 +248,7 @@ def test_superseded_samples_answered_at_once_with_the_newest_feedback(
         assert len({r["seq"] for r in [*early, processed, *burst]}) == 52  # own server seq each
 
         assert server.read_next(1.0).seq == 53  # type: ignore[union-attr]
-        assert server.send_feedback({"state": "infeasible", "reason": "unreachable"})
+        assert server.send_feedback(Feedback(FeedbackState.INFEASIBLE, reason="unreachable"))
         last = recv(ws)
         assert (last["echo_seq"], last["state"], last.get("superseded")) == (53, "infeasible", None)
         with pytest.raises(TimeoutError):
@@ -274,7 +283,7 @@ class SlowEngine:
                 continue
             time.sleep(self.work_s)
             q = [float(sample.seq), 0, 0, 0, 0, 0]
-            self.server.send_feedback({"q": q, "state": "tracking", "text": f"seq {sample.seq}"})
+            self.server.send_feedback(Feedback(q=np.asarray(q), text=f"seq {sample.seq}"))
             self.answered += 1
 
 
@@ -366,7 +375,7 @@ def test_simulator_reconnect_resumes(server: HeadsetServer) -> None:
         before = server.health().samples
         assert wait_until(lambda: server.health().samples >= before + 10)
         fresh = server.read_latest(1.0)
-        assert server.send_feedback({"state": "tracking"})
+        assert server.send_feedback(Feedback())
         assert wait_until(lambda: sim.stats.feedback >= 1)
     finally:
         sim.stop()
@@ -374,11 +383,9 @@ def test_simulator_reconnect_resumes(server: HeadsetServer) -> None:
     assert fresh.seq > 10 and server.health().rejected == 0
 
 
-def test_feedback_without_sample_is_dropped_and_bad_feedback_raises(server: HeadsetServer) -> None:
-    assert server.send_feedback({"state": "tracking"}) is False
-    with pytest.raises(ValueError, match="state"):
-        server.send_feedback({"state": "dancing"})
-    assert server.health().feedback_dropped == 1  # the invalid one raised instead
+def test_feedback_without_sample_is_dropped(server: HeadsetServer) -> None:
+    assert server.send_feedback(Feedback()) is False
+    assert server.health().feedback_dropped == 1
 
 
 def test_static_files_model_and_traversal(tmp_path: Path) -> None:
@@ -479,3 +486,67 @@ def test_certificate_kept_or_regenerated(tmp_path: Path) -> None:
     assert generate_certificate(tmp_path, ["127.0.0.1"])[0].read_bytes() == first
     assert generate_certificate(tmp_path, ["10.1.2.3"])[0].read_bytes() != first  # new host
     assert key.stat().st_mode & 0o077 == 0
+
+
+def test_reconnect_delay_doubles_up_to_its_bound() -> None:
+    delays = [reconnect_delay_s(n) for n in range(1, 12)]
+    assert delays[:3] == [RECONNECT_DELAY_S, 2 * RECONNECT_DELAY_S, 4 * RECONNECT_DELAY_S]
+    assert delays == sorted(delays) and delays[-1] == RECONNECT_MAX_S
+
+
+def test_simulator_reconnects_after_the_server_goes_away_and_comes_back() -> None:
+    """The console restarts its link (same port and token): the simulator retries with
+    backoff while nothing listens, then carries on with the new server by itself."""
+    first = HeadsetServer(QuestConfig(port=0, token=TOKEN))
+    first.start()
+    port = first.port
+    sim = HeadsetSimulator(first.url, TOKEN, ScriptedOperator(), images=False)
+    sim.start()
+    second = HeadsetServer(QuestConfig(port=port, token=TOKEN))
+    try:
+        assert wait_until(lambda: first.health().samples >= 10)
+        first.stop()
+        second.start()
+        assert wait_until(lambda: second.health().samples >= 10)
+        assert second.read_next(1.0) is not None and second.send_feedback(Feedback())
+        assert wait_until(lambda: sim.stats.feedback >= 1)
+    finally:
+        sim.stop()
+        second.stop()
+    assert sim.error is None and sim.stats.connects == 2 and second.health().rejected == 0
+
+
+def test_simulator_drops_a_stalled_link_and_reconnects(server: HeadsetServer) -> None:
+    """The server's event loop stops answering (a starved process): after ``stall_s`` without
+    a frame the simulator drops that connection and opens a new one."""
+    sim = HeadsetSimulator(server.url, TOKEN, ScriptedOperator(), images=False, stall_s=0.3)
+    sim.start()
+    try:
+        assert wait_until(lambda: server.health().samples >= 10)
+        loop = server._loop  # the only way to freeze a real server from outside
+        assert loop is not None
+        loop.call_soon_threadsafe(time.sleep, 1.0)
+        assert wait_until(lambda: sim.stats.stalls >= 1 and server.health().reconnects >= 1)
+        before = server.health().samples
+        assert wait_until(lambda: server.health().samples >= before + 10)
+    finally:
+        sim.stop()
+    assert sim.error is None and sim.stats.connects >= 2
+
+
+def test_mock_operator_over_the_link_survives_stale_feedback(server: HeadsetServer) -> None:
+    """The console answers 'stale' (its link went quiet): the simulator and the mock operator
+    carry on (the simulator used to stop: "feedback state 'stale': valid choices ...")."""
+    world = MockWorld(WorldConfig(seed=1, depth_noise=False))
+    sim = HeadsetSimulator(server.url, TOKEN, world, images=False)
+    sim.start()
+    try:
+        for _ in range(2000):  # bounded: about 20 s at most
+            if server.read_next(0.01) is not None:
+                server.send_feedback(Feedback(FeedbackState.STALE, text="headset link stale"))
+            if sim.stats.feedback >= 30 or sim.wait(0.0):
+                break
+    finally:
+        sim.stop()
+    assert sim.error is None and sim.stats.feedback >= 30
+    assert world.operator.not_tracking_s > 0 and not world.operator.abandoned
