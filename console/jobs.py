@@ -2,6 +2,11 @@
 
 A thread cannot be cancelled, a process can: training runs as ``armimic train ... --json`` in a
 child process; each JSON progress line it prints becomes a :class:`TrainingProgress`.
+
+Collecting while a training run works on the same machine is the normal case in a lab, so these
+children run niced (``JOB_NICENESS``) and training uses one core fewer than the machine has
+(``training_threads``): the live loop and the headset link keep a core and win every contest
+for the CPU.
 """
 
 from __future__ import annotations
@@ -16,6 +21,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from console.models import TrainingProgress
+
+#: Niceness added to the console's child processes (0 normal, 19 lowest priority).
+JOB_NICENESS = 10
+
+
+def training_threads(cores: int | None = None) -> int:
+    """Torch CPU threads for a training child: all cores but one (at least one)."""
+    return max(1, (cores if cores is not None else os.cpu_count() or 1) - 1)
 
 
 def parse_progress(line: str) -> TrainingProgress | None:
@@ -42,11 +55,13 @@ def parse_progress(line: str) -> TrainingProgress | None:
 
 @dataclass
 class ChildJob:
-    """A running ``armimic`` subcommand: iterate its stdout lines, cancel it, read its stderr."""
+    """A running ``armimic`` subcommand: iterate its stdout lines, cancel it, read its stderr.
+    niceness: added to the child's scheduling priority (see the module docstring)."""
 
     argv: Sequence[str]
     cwd: Path | None = None
     env: dict[str, str] | None = None
+    niceness: int = JOB_NICENESS
     process: subprocess.Popen[str] | None = field(default=None, init=False)
     _stderr: tempfile._TemporaryFileWrapper[str] | None = field(default=None, init=False)
     stderr_tail: list[str] = field(default_factory=list, init=False)
@@ -68,6 +83,8 @@ class ChildJob:
             bufsize=1,
             start_new_session=True,
         )
+        # right after exec, before the child starts its threads (they inherit the priority)
+        os.setpriority(os.PRIO_PROCESS, self.process.pid, self.niceness)
 
     def lines(self) -> Iterator[str]:
         """Stdout lines until the process closes it (blocking: call from a worker thread)."""

@@ -102,6 +102,26 @@ def run_rollout(
                 d.disconnect()
 
 
+@dataclass(frozen=True)
+class EvalResult:
+    """Rollouts of one checkpoint: success rate (0..1) over ``rollouts``, mean time to success
+    [s] over the successful ones (None when none succeeded), the settings they ran with and
+    each rollout."""
+
+    success_rate: float
+    rollouts: int
+    mean_time_s: float | None
+    task: str
+    seed: int
+    checkpoint: Path
+    step: int
+    actions: str
+    results: tuple[Rollout, ...]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {**asdict(self), "checkpoint": str(self.checkpoint)}
+
+
 def evaluate(
     run: Path,
     task: str = "pickplace",
@@ -112,7 +132,7 @@ def evaluate(
     environment_every: int = 5,
     actions: str = "auto",
     config: DeployConfig | None = None,
-) -> dict[str, Any]:
+) -> EvalResult:
     """Success rate over ``rollouts`` seeded rollouts; mean_time_s over the successful ones."""
     if rollouts < 1:
         raise ValueError(f"rollouts must be >= 1, got {rollouts}")
@@ -124,14 +144,14 @@ def evaluate(
         if on_rollout:
             on_rollout(i, r)
     ok = [r for r in results if r.success]
-    return {
-        "success_rate": len(ok) / rollouts,
-        "rollouts": rollouts,
-        "mean_time_s": float(np.mean([r.time_s for r in ok])) if ok else None,
-        "task": task,
-        "seed": seed,
-        "checkpoint": str(run),
-        "step": bundle.step,
-        "actions": actions,
-        "results": [asdict(r) for r in results],
-    }
+    return EvalResult(
+        len(ok) / rollouts,
+        rollouts,
+        float(np.mean([r.time_s for r in ok])) if ok else None,
+        task,
+        seed,
+        Path(run),
+        bundle.step,
+        actions,
+        tuple(results),
+    )

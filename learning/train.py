@@ -12,7 +12,7 @@ import math
 import os
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +32,42 @@ from learning.checkpoint import (
 )
 from learning.dataset import ChunkDataset
 
-Progress = Callable[[dict[str, Any]], None]
+
+@dataclass(frozen=True)
+class TrainProgress:
+    """One progress record: optimiser step done of total_steps; loss = l1 + kl weight x kl;
+    lr of the main group; it_s: steps per second since the start [1/s]; eta_s, elapsed_s [s].
+    ``to_dict`` is the line format of metrics.jsonl and ``armimic train --json``."""
+
+    step: int
+    total_steps: int
+    loss: float
+    l1: float
+    kl: float
+    lr: float
+    it_s: float
+    eta_s: float
+    elapsed_s: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    """A finished training call: the run folder, steps done, the last logged loss (NaN when
+    nothing was logged) and the wall time of this call [s]."""
+
+    run: Path
+    steps_done: int
+    final_loss: float
+    seconds: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return {**asdict(self), "run": str(self.run)}
+
+
+Progress = Callable[[TrainProgress], None]
 
 
 @dataclass(frozen=True)
@@ -97,8 +132,8 @@ def _distributed() -> tuple[int, int]:
     return (dist.get_rank() if world > 1 else 0), world
 
 
-def train(opts: TrainOptions, progress: Progress | None = None) -> dict[str, Any]:
-    """Train (or resume) a run; returns a summary (steps_done, final loss, run folder, seconds)."""
+def train(opts: TrainOptions, progress: Progress | None = None) -> TrainResult:
+    """Train (or resume) a run; returns what was done."""
     rank, world = _distributed()
     c = opts.config if opts.steps is None else opts.config.replace(steps=opts.steps)
     out = Path(opts.out)
@@ -141,8 +176,9 @@ def train(opts: TrainOptions, progress: Progress | None = None) -> dict[str, Any
     metrics = (out / "metrics.jsonl").open("a") if rank == 0 else None
     model.train()
     t0 = time.monotonic()
-    last: dict[str, Any] = {}
-    loss_fn = net.module.loss if world > 1 else net.loss  # type: ignore[union-attr]
+    # DDP(model).module is model: the loss is computed on it, DDP's hooks average the gradients
+    loss_fn = model.loss
+    last: TrainProgress | None = None
     for step in range(start, c.steps):
         lr = set_lr(optimizer, step, c.steps)
         b = {k: v.to(device) for k, v in sample_batch(data, c.batch_size, gen).items()}
@@ -157,19 +193,12 @@ def train(opts: TrainOptions, progress: Progress | None = None) -> dict[str, Any
         done = step + 1
         if rank == 0 and (done % opts.log_every == 0 or done == c.steps):
             rate = (done - start) / max(time.monotonic() - t0, 1e-9)
-            last = {
-                "step": done,
-                "total_steps": c.steps,
-                "loss": losses.total.item(),
-                "l1": losses.l1.item(),
-                "kl": losses.kl.item(),
-                "lr": lr,
-                "it_s": rate,
-                "eta_s": (c.steps - done) / rate,
-                "elapsed_s": time.monotonic() - t0,
-            }
+            last = TrainProgress(
+                done, c.steps, losses.total.item(), losses.l1.item(), losses.kl.item(), lr,
+                rate, (c.steps - done) / rate, time.monotonic() - t0,
+            )  # fmt: skip
             assert metrics is not None
-            metrics.write(json.dumps(last) + "\n")
+            metrics.write(json.dumps(last.to_dict()) + "\n")
             metrics.flush()
             if progress:
                 progress(last)
@@ -180,9 +209,4 @@ def train(opts: TrainOptions, progress: Progress | None = None) -> dict[str, Any
         metrics.close()
     if world > 1:
         dist.destroy_process_group()
-    return {
-        "run": str(out),
-        "steps_done": c.steps,
-        "final_loss": last.get("loss", math.nan),
-        "seconds": time.monotonic() - t0,
-    }
+    return TrainResult(out, c.steps, math.nan if last is None else last.loss, time.monotonic() - t0)

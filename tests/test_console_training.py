@@ -6,6 +6,8 @@ test exercises the real child-process handling without spending minutes training
 
 from __future__ import annotations
 
+import json
+import os
 import sys
 import textwrap
 import time
@@ -15,7 +17,7 @@ import pytest
 from textual.widgets import Input, ProgressBar
 
 from console.app import ArmimicApp
-from console.jobs import parse_progress
+from console.jobs import JOB_NICENESS, parse_progress, training_threads
 from console.screens.training import TrainingScreen
 from console.services import Services
 
@@ -29,6 +31,10 @@ FAKE_CLI = textwrap.dedent(
         print(json.dumps({"dataset": args[args.index("--out") + 1], "episodes": 2}))
         sys.exit(0)
     steps = int(args[args.index("--steps") + 1])
+    record = __import__("os").environ.get("FAKE_RECORD")
+    if record:  # what the child was given: its priority and its torch threads
+        threads = int(args[args.index("--threads") + 1])
+        open(record, "w").write(json.dumps({"nice": __import__("os").nice(0), "threads": threads}))
     for step in range(1, steps + 1):
         print(json.dumps({"step": step, "total_steps": steps, "loss": 1.0 / step,
                           "lr": 5e-5, "eta_s": float(steps - step)}), flush=True)
@@ -77,6 +83,24 @@ async def test_launch_shows_progress_and_loss(tmp_path: Path) -> None:
         assert screen.losses == [1.0 / s for s in range(1, 13)]
         assert screen.query_one(ProgressBar).progress == 12
         assert any("finished" in n.message for n in app._notifications)
+
+
+async def test_training_runs_niced_and_leaves_a_core_to_the_live_loop(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    record = tmp_path / "child.json"
+    monkeypatch.setenv("FAKE_RECORD", str(record))
+    app = make_app(tmp_path)
+    async with app.run_test(size=(80, 24)) as pilot:
+        screen = await open_training(app, pilot)
+        screen.query_one("#steps", Input).value = "2"
+        await pilot.press("l")
+        await app.workers.wait_for_complete()
+        await pilot.pause()
+    child = json.loads(record.read_text())
+    assert child["nice"] == min(19, os.nice(0) + JOB_NICENESS)
+    assert child["threads"] == training_threads() == max(1, (os.cpu_count() or 1) - 1)
+    assert training_threads(1) == 1 and training_threads(16) == 15
 
 
 async def test_failure_names_the_cause(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

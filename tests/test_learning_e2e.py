@@ -71,12 +71,33 @@ def test_train_save_resume_deploy(dataset, tmp_path, capsys, monkeypatch) -> Non
     # closed loop on the mock robot (lockstep): the untrained policy must run or stop safely
     r = run_rollout(bundle, "pickplace", seed=0, max_time_s=1.5)
     assert r.end in ("timeout", "success") or r.end.startswith("stopped: ")
-    # the CLI deployment, real time, on the mock robot
+    # the CLI dry run on the mock robot, on the mock world's clock: its whole duration, end to
+    # end with the policy (it stopped "stale" or found no egocentric image on the wall clock)
     assert main(
         ["deploy", "--checkpoint", str(run), "--robot", "mock", "--duration", "1.0", "--json"]
-    ) in (0, 1)
+    ) == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert summary["ticks"] >= 1 and "end" in summary
+    assert summary["reason"] == "duration" and summary["ticks"] == 25 and summary["simulated"]
+    assert summary["commands"] > 0 and summary["refusals"] == []
+
+
+def test_train_and_evaluate_return_results_not_dicts(dataset, tmp_path) -> None:
+    from learning.act import preset
+    from learning.eval import EvalResult, Rollout, evaluate
+    from learning.train import TrainOptions, TrainResult, train
+
+    seen = []
+    opts = TrainOptions(dataset, tmp_path / "r", preset("cpu").replace(batch_size=2), steps=2,
+                        log_every=1, save_every=2)  # fmt: skip
+    result = train(opts, seen.append)
+    assert isinstance(result, TrainResult) and result.steps_done == 2
+    assert result.run == tmp_path / "r" and result.final_loss == seen[-1].loss
+    assert [p.step for p in seen] == [1, 2] and seen[0].total_steps == 2
+    assert json.loads(json.dumps(result.to_dict()))["run"] == str(tmp_path / "r")
+    ev = evaluate(tmp_path / "r", rollouts=1, max_time_s=0.4)
+    assert isinstance(ev, EvalResult) and ev.rollouts == 1 and ev.step == 2
+    assert isinstance(ev.results[0], Rollout) and ev.success_rate in (0.0, 1.0)
+    assert json.loads(json.dumps(ev.to_dict()))["results"][0]["seed"] == 0
 
 
 def test_bad_dataset_and_checkpoint_give_clear_errors(dataset, tmp_path, capsys) -> None:

@@ -5,10 +5,14 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from typing import TYPE_CHECKING
 
 from console.cli import add_common, emit
 from console.cli_common import resolve
 from sessions.paths import data_dir, runs_dir
+
+if TYPE_CHECKING:
+    from learning.eval import Rollout
 
 
 def run(args: argparse.Namespace) -> int:
@@ -20,7 +24,7 @@ def run(args: argparse.Namespace) -> int:
     torch.set_num_threads(args.threads)
     root = data_dir(args.data_dir)
 
-    def show(i: int, r) -> None:  # type: ignore[no-untyped-def]
+    def show(i: int, r: Rollout) -> None:
         line = {
             "rollout": i,
             "seed": r.seed,
@@ -46,17 +50,17 @@ def run(args: argparse.Namespace) -> int:
         actions=args.actions,
         config=DeployConfig(synchronous=True, ensemble_m=args.ensemble_m),
     )
-    mt = result["mean_time_s"]
+    mt = result.mean_time_s
     emit(
         args,
-        result,
-        f"success {result['success_rate']:.0%} over {result['rollouts']} rollouts"
+        result.to_dict(),
+        f"success {result.success_rate:.0%} over {result.rollouts} rollouts"
         + (f", mean time {mt:.1f} s" if mt is not None else ""),
     )
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("eval", help="closed-loop rollouts in the mock world")
     p.add_argument("--checkpoint", required=True, help="run folder or name under runs/")
     p.add_argument("--task", default="pickplace", choices=["pickplace", "stack"])

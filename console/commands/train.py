@@ -9,19 +9,21 @@ import shutil
 import subprocess
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 from console.cli import add_common, emit
 from console.cli_common import resolve
 from sessions.paths import data_dir, datasets_dir, runs_dir
 
+if TYPE_CHECKING:
+    from learning.train import TrainProgress
 
-def progress_line(rec: dict[str, Any]) -> str:
+
+def progress_line(p: TrainProgress) -> str:
     """The human progress line (format documented in docs/learning.md)."""
     return (
-        f"step {rec['step']}/{rec['total_steps']} loss {rec['loss']:.4f} l1 {rec['l1']:.4f} "
-        f"kl {rec['kl']:.4f} lr {rec['lr']:.2e} it/s {rec['it_s']:.2f} "
-        f"eta {int(rec['eta_s'])}s"
+        f"step {p.step}/{p.total_steps} loss {p.loss:.4f} l1 {p.l1:.4f} kl {p.kl:.4f} "
+        f"lr {p.lr:.2e} it/s {p.it_s:.2f} eta {int(p.eta_s)}s"
     )
 
 
@@ -81,16 +83,16 @@ def run(args: argparse.Namespace) -> int:
         save_every=args.save_every,
     )
 
-    def show(rec: dict[str, Any]) -> None:
-        print(json.dumps(rec) if args.json else progress_line(rec), flush=True)
+    def show(p: TrainProgress) -> None:
+        print(json.dumps(p.to_dict()) if args.json else progress_line(p), flush=True)
 
-    summary = train(opts, show)
+    result = train(opts, show)
     if int(os.environ.get("RANK", "0")) == 0:
-        emit(args, summary, f"trained {summary['steps_done']} steps -> {summary['run']}")
+        emit(args, result.to_dict(), f"trained {result.steps_done} steps -> {result.run}")
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train", help="train an ACT policy on a processed dataset")
     p.add_argument("--dataset", required=True, help="dataset folder or name under datasets/")
     p.add_argument("--out", required=True, help="run folder or name under runs/")

@@ -14,7 +14,7 @@ from textual.screen import Screen
 from textual.widgets import Footer, Header, Input, Label, ListItem, ListView, ProgressBar
 from textual_plotext import PlotextPlot
 
-from console.jobs import ChildJob, parse_progress
+from console.jobs import ChildJob, parse_progress, training_threads
 from console.models import Severity, TrainingProgress
 from console.runs import RunInfo, list_runs
 from console.services import Services
@@ -117,7 +117,8 @@ class TrainingScreen(Screen[None]):
         self.post_message(self.Phase(f"training {run} ({preset}, {steps} steps)…"))
         every = str(max(1, steps // 100))
         train = ["train", "--dataset", dataset, "--out", run, "--preset", preset,
-                 "--steps", str(steps), "--log-every", every, "--json", *data]  # fmt: skip
+                 "--steps", str(steps), "--log-every", every,
+                 "--threads", str(training_threads()), "--json", *data]  # fmt: skip
         if self._run_job(train, f"training {run}"):
             self.post_message(self.Finished(f"training {run} finished"))
 
