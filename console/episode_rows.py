@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import bisect
 import time
+from collections import Counter
+from collections.abc import Collection
 from typing import Any
 
+from console.models import MOCK_OPERATOR
 from sessions.store import EpisodeRecord
 
 #: (key, heading) of the table's columns, in order.
@@ -12,6 +16,7 @@ COLUMNS = (
     ("id", "id"),
     ("task", "task"),
     ("modality", "modality"),
+    ("operator", "by"),
     ("label", "label"),
     ("start_wall_ns", "date"),
     ("duration_s", "dur s"),
@@ -20,13 +25,34 @@ COLUMNS = (
 )
 
 
-def cells(r: EpisodeRecord) -> tuple[str, ...]:
+def short_ids(ids: Collection[str]) -> dict[str, str]:
+    """For each id, its shortest tail of whole ``-`` parts that the CLI resolves to it alone
+    (``EpisodeStore.get``: no id starts with it, no other id ends with it). Ids are
+    ``<start time>-<task>-<random suffix>``: usually the suffix, longer when two share it."""
+    ordered = sorted(ids)
+    tail_count = Counter(tail for i in set(ids) for tail in _tails(i))
+
+    def is_prefix(tail: str) -> bool:
+        k = bisect.bisect_left(ordered, tail)
+        return k < len(ordered) and ordered[k].startswith(tail)
+
+    return {i: next((t for t in _tails(i) if tail_count[t] == 1 and not is_prefix(t)), i)
+            for i in ids}  # fmt: skip
+
+
+def _tails(episode_id: str) -> list[str]:
+    parts = episode_id.split("-")
+    return ["-".join(parts[-n:]) for n in range(1, len(parts))]
+
+
+def cells(r: EpisodeRecord, short_id: str) -> tuple[str, ...]:
+    """The row of ``r``, its id shown as ``short_id`` (from :func:`short_ids`)."""
     date = time.strftime("%m-%d %H:%M", time.localtime(r.start_wall_ns / 1e9))
     label = {"success": "✔ success", "failed": "✖ failed"}.get(r.label, "·")
     if r.status == "recording":
         label = "● rec"
-    short = r.id.rsplit("-", 1)[-1]  # ids are <start time>-<task>-<suffix>; date has its column
-    return (short, r.task, r.modality, label, date, f"{r.duration_s:.1f}",
+    by = "mock" if r.operator == MOCK_OPERATOR else r.operator[:8] or "·"
+    return (short_id, r.task, r.modality, by, label, date, f"{r.duration_s:.1f}",
             str(len(r.pauses)), str(r.infeasible_events))  # fmt: skip
 
 
@@ -48,7 +74,7 @@ def matches(r: EpisodeRecord, query: str) -> bool:
             elif str(getattr(r, key, "")).lower() != value:
                 return False
             continue
-        hay = " ".join((r.id, r.task, r.modality, r.label, r.notes, *r.tags)).lower()
+        hay = " ".join((r.id, r.task, r.modality, r.operator, r.label, r.notes, *r.tags)).lower()
         if word not in hay:
             return False
     return True
@@ -64,6 +90,7 @@ def details(r: EpisodeRecord) -> str:
     return "\n".join([
         f"{r.id}  [{r.status}{', in trash' if r.trashed else ''}]",
         f"{r.task} · {r.modality} · set {r.collection_set or '—'}",
+        *([f"by {r.operator}"] if r.operator else []),
         f"{r.duration_s:.1f} s · {r.frames} fr · {r.drops} drops · {r.size / 1e6:.1f} MB",
         f"label {r.label} · tags {', '.join(r.tags) or '—'}",
         f"pauses: {pauses}",

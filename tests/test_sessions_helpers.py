@@ -60,12 +60,12 @@ def make_sample(t_ns: int, stream_lag_ns: int = 0,
 
 def record_episode(store: EpisodeStore, n: int = 20, task: str = "pickplace",
                    modality: str = "robot", pause: tuple[int, int] | None = None,
-                   seed: int = 0) -> EpisodeRecord:  # fmt: skip
+                   seed: int = 0, operator: str = "") -> EpisodeRecord:  # fmt: skip
     """Record ``n`` grid steps at 10 Hz; ``pause=(i, j)`` pauses from step i to step j."""
     cap = EpisodeCapture.open(
         store, task=task, modality=modality, calibration=Calibration(T_world_cam=np.eye(4),
                                                                       intrinsics=K),
-        t0_ns=T0, world={"task": task, "seed": seed},
+        t0_ns=T0, world={"task": task, "seed": seed}, operator=operator,
         config=RecorderConfig(block_when_full=True, fsync=False),
     )  # fmt: skip
     for i in range(n):

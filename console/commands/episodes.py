@@ -110,10 +110,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     ls.set_defaults(func=cmd_list)
 
     def one(
-        name: str, help_: str, fn: Any, verb: str, extra: Callable[[Any], None] | None = None
+        name: str, help_: str, fn: Any, verb: str, extra: Callable[[Any], object] | None = None
     ) -> None:
         sp = sub.add_parser(name, help=help_)
-        sp.add_argument("id", help="episode id or unique prefix")
+        sp.add_argument("id", help="episode id, or a unique prefix or suffix of it")
         if extra:
             extra(sp)
         add_common(sp)

@@ -46,9 +46,12 @@ class EpisodesScreen(Screen[None]):
     ]
 
     class Loaded(Message):
-        def __init__(self, records: list[EpisodeRecord]) -> None:
+        """The listed episodes, and the short id the table shows for each."""
+
+        def __init__(self, records: list[EpisodeRecord], short_ids: dict[str, str]) -> None:
             super().__init__()
             self.records = records
+            self.short_ids = short_ids
 
     class Opened(Message):
         def __init__(self, preview: EpisodePreview) -> None:
@@ -70,11 +73,15 @@ class EpisodesScreen(Screen[None]):
         super().__init__()
         self.services = services
         self.records: list[EpisodeRecord] = []
+        self.short_ids: dict[str, str] = {}
         self.shown: list[EpisodeRecord] = []
         self.sort_column = 0
         self.reverse = True
         self.trash = False
+        #: the last preview loaded, and the id of the episode the preview must show (the selected
+        #: one): a load that finishes after the selection moved on is not shown
         self.preview: EpisodePreview | None = None
+        self.wanted: str | None = None
         self.frame = 0
 
     def compose(self) -> ComposeResult:
@@ -103,11 +110,14 @@ class EpisodesScreen(Screen[None]):
     @work(thread=True, exclusive=True, exit_on_error=False, group="episodes-load")
     def reload(self) -> None:
         try:
-            records = self.services.store().list(trashed=self.trash)
+            store = self.services.store()
+            records = store.list(trashed=self.trash)
+            others = store.list(trashed=not self.trash)
         except Exception as exc:
             self.post_message(self.Done(f"episode index: {exc}", "error", reload=False))
             return
-        self.post_message(self.Loaded(records))
+        short = episode_rows.short_ids([r.id for r in records + others])  # unique in the CLI too
+        self.post_message(self.Loaded(records, short))
 
     @work(thread=True, exclusive=True, exit_on_error=False, group="episode-open")
     def open_episode(self, record: EpisodeRecord) -> None:
@@ -219,7 +229,7 @@ class EpisodesScreen(Screen[None]):
             self.replay(r)
 
     def action_scrub(self, step: int) -> None:
-        if self.preview is not None and self.preview.n:
+        if self.preview is not None and self.preview.episode_id == self.wanted and self.preview.n:
             self.frame = max(0, min(self.preview.n - 1, self.frame + step * 5))
             self.show_frame()
 
@@ -227,6 +237,7 @@ class EpisodesScreen(Screen[None]):
     @on(Loaded)
     def loaded(self, message: Loaded) -> None:
         self.records = message.records
+        self.short_ids = message.short_ids
         self.refill()
 
     @on(Input.Changed, "#filter")
@@ -246,19 +257,26 @@ class EpisodesScreen(Screen[None]):
 
     @on(DataTable.RowHighlighted)
     def highlighted(self, event: DataTable.RowHighlighted) -> None:
-        if 0 <= event.cursor_row < len(self.shown):
-            record = self.shown[event.cursor_row]
-            self.query_one("#meta", Static).update(episode_rows.details(record))
-            if record.status == "recording":
-                self.query_one("#frame", Label).update("being recorded: no preview yet")
-            elif self.preview is None or self.preview.episode_id != record.id:
-                self.open_episode(record)
+        if not 0 <= event.cursor_row < len(self.shown):
+            return
+        record = self.shown[event.cursor_row]
+        self.query_one("#meta", Static).update(episode_rows.details(record))
+        if record.id != self.wanted:
+            self.wanted = record.id
+            self.frame = 0
+            self.show_frame()
+        if record.status == "recording":
+            self.query_one("#frame", Label).update("being recorded: no preview yet")
+        elif self.preview is None or self.preview.episode_id != record.id:
+            self.query_one("#frame", Label).update("loading the preview…")
+            self.open_episode(record)
 
     @on(Opened)
     def opened(self, message: Opened) -> None:
-        self.preview = message.preview
-        self.frame = 0
-        self.show_frame()
+        if message.preview.episode_id == self.wanted:
+            self.preview = message.preview
+            self.frame = 0
+            self.show_frame()
 
     @on(Done)
     def done(self, message: Done) -> None:
@@ -275,7 +293,7 @@ class EpisodesScreen(Screen[None]):
         table.clear()
         marks = self.services.selected_episodes
         for r in self.shown:
-            id_cell, *rest = episode_rows.cells(r)
+            id_cell, *rest = episode_rows.cells(r, self.short_ids[r.id])
             table.add_row(("▸" if r.id in marks else " ") + id_cell, *rest, key=r.id)
         ids = [r.id for r in self.shown]
         if current in ids:
@@ -285,8 +303,12 @@ class EpisodesScreen(Screen[None]):
             self.query_one("#meta", Static).update("no episodes" + where)
 
     def show_frame(self) -> None:
+        """The selected episode's frame ``self.frame``; blank thumbnails while it has none."""
         p = self.preview
-        if p is None or not p.n:
+        if p is None or p.episode_id != self.wanted or not p.n:
+            self.query_one("#ext", Thumbnail).image = None
+            self.query_one("#ego", Thumbnail).image = None
+            self.query_one("#frame", Label).update("")
             return
         k = self.frame
         self.query_one("#ext", Thumbnail).image = None if p.ext is None else p.ext[k]
