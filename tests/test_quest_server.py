@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import base64
 import contextlib
 import json
 import logging
 import math
+import os
+import socket
+import struct
 import threading
 import time
 import tracemalloc
@@ -19,7 +23,9 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from websockets.datastructures import Headers
 from websockets.exceptions import ConnectionClosed
+from websockets.http11 import Request
 from websockets.sync.client import ClientConnection, connect
 
 from hal.errors import DeviceNotConnectedError, DeviceTimeoutError
@@ -34,6 +40,7 @@ from hal.quest.simulator import (
     reconnect_delay_s,
 )
 from hal.quest.sources import ScriptedOperator
+from hal.quest.static import StaticSite
 from hal.quest.tls import client_context
 from hal.types import Feedback, FeedbackState, RecordingState
 from tests.polling import wait_until
@@ -550,3 +557,98 @@ def test_mock_operator_over_the_link_survives_stale_feedback(server: HeadsetServ
         sim.stop()
     assert sim.error is None and sim.stats.feedback >= 30
     assert world.operator.not_tracking_s > 0 and not world.operator.abandoned
+
+
+def _raw_upgrade(port: int) -> socket.socket:
+    """A WebSocket opened by hand (HTTP upgrade only), to send frames no client library would."""
+    sock = socket.create_connection(("127.0.0.1", port), timeout=5)
+    key = base64.b64encode(os.urandom(16)).decode()
+    sock.sendall(f"GET {p.WS_PATH} HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\n"
+                 f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\n"
+                 "Sec-WebSocket-Version: 13\r\n\r\n".encode())  # fmt: skip
+    head = b""
+    while b"\r\n\r\n" not in head:
+        head += sock.recv(1)
+    assert head.startswith(b"HTTP/1.1 101")
+    return sock
+
+
+def _binary_frame_header(length: int) -> bytes:
+    """A masked binary frame's header announcing ``length`` payload bytes (64-bit length)."""
+    return bytes([0x82, 0x80 | 127]) + struct.pack("!Q", length) + os.urandom(4)
+
+
+def test_big_frame_before_hello_is_refused_at_its_header(server: HeadsetServer) -> None:
+    """Before the hello only a hello-sized frame is accepted: a 1 MiB frame is refused (close
+    1009) as soon as its header arrives, with no need to send its payload."""
+    with _raw_upgrade(server.port) as sock:
+        sock.sendall(_binary_frame_header(1024 * 1024) + b"\x00" * 1024)
+        close = sock.recv(4)
+    assert close[0] == 0x88 and struct.unpack("!H", close[2:4])[0] == 1009
+    assert wait_until(lambda: server.health().refused == 1)
+    with paired(server) as ws:  # a real headset still gets in, and full-size frames after hello
+        ws.send(p.pack(valid_sample(seq=1, padding=b"\x00" * 20_000)))
+        assert recv(ws)["code"] == "too_large"  # the channel's limit answers, not the frame's
+
+
+def test_unauthenticated_sockets_do_not_grow_memory(server: HeadsetServer) -> None:
+    """150 sockets each sending 4 MiB before a hello took the server to 482 MB: now each is
+    closed at its frame's header, so what they send is never buffered."""
+    chunk = b"\x00" * (64 * 1024)
+    sockets: list[socket.socket] = []
+    tracemalloc.start()
+    try:
+        base = tracemalloc.get_traced_memory()[0]
+        for _ in range(40):
+            sock = _raw_upgrade(server.port)
+            sockets.append(sock)
+            with contextlib.suppress(OSError):  # the server may have closed it already
+                sock.sendall(_binary_frame_header(p.MAX_FRAME_BYTES))
+                for _ in range(8):  # 512 KiB of the announced 4 MiB
+                    sock.sendall(chunk)
+        assert wait_until(lambda: server.health().refused == 40)
+        grown = tracemalloc.get_traced_memory()[0] - base
+    finally:
+        tracemalloc.stop()
+        for sock in sockets:
+            sock.close()
+    assert grown < 4 * 1024 * 1024  # 40 x 512 KiB = 20 MiB when the frames were buffered
+
+
+def test_static_site_hides_dotfiles_and_answers_bad_paths_cleanly(tmp_path: Path) -> None:
+    """Dotfiles and dot folders of --static-dir are never served; a path too long for the file
+    system answers 404 and one over MAX_PATH_CHARS 414, not 500 with a traceback."""
+    (tmp_path / "index.html").write_text("<html>page</html>")
+    (tmp_path / ".env").write_text("TOKEN=secret")
+    (tmp_path / ".git").mkdir()
+    (tmp_path / ".git" / "config").write_text("[core]")
+    (tmp_path / "public").symlink_to(tmp_path / ".git")
+    site = StaticSite(tmp_path)
+
+    def status(path: str) -> int:
+        answer = site(Request(path, Headers()))
+        assert answer is not None
+        return answer.status_code
+
+    assert status("/index.html") == 200
+    for hidden in ("/.env", "/.git/config", "/.git/", "/public/config", "/./.env"):
+        assert status(hidden) == 404, hidden
+    assert status("/" + "a" * 600) == 404  # one name above the file system's 255 bytes
+    assert status("/" + "a/" * 2500) == 414
+    assert status("/" + "a" * 5000) == 414
+
+
+def test_static_site_over_http_answers_a_long_path_without_a_traceback(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    (tmp_path / "index.html").write_text("<html>page</html>")
+    srv = HeadsetServer(QuestConfig(port=0, token=TOKEN, static_dir=str(tmp_path)))
+    srv.start()
+    try:
+        with caplog.at_level(logging.ERROR), pytest.raises(urllib.error.HTTPError) as info:
+            urllib.request.urlopen(f"http://127.0.0.1:{srv.port}/{'x' * 900}")
+        assert info.value.code == 404
+        info.value.close()
+    finally:
+        srv.stop()
+    assert not [r for r in caplog.records if r.levelno >= logging.ERROR]

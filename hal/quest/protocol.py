@@ -30,6 +30,10 @@ CHANNELS = ("pose", "image")
 MAX_MESSAGE_BYTES = {"pose": 16 * 1024, "image": 2 * 1024 * 1024}
 #: WebSocket frame limit [bytes]: a larger frame closes the connection with code 1009.
 MAX_FRAME_BYTES = 4 * 1024 * 1024
+#: Frame limit before the hello is accepted [bytes]: the largest valid hello (three strings of
+#: at most MAX_STR characters, up to 4 bytes each in UTF-8, and a few small fields), so an
+#: unauthenticated socket never makes the server buffer more.
+MAX_HELLO_BYTES = 4 * 1024
 MAX_INT = 2**63 - 1
 MAX_STR = 256
 N_JOINTS = len(HAND_JOINT_NAMES)

@@ -24,6 +24,7 @@ from typing import Any
 
 from websockets.asyncio.server import Server, ServerConnection, serve
 from websockets.exceptions import ConnectionClosed
+from websockets.frames import CloseCode
 from websockets.http11 import Request, Response
 
 from hal.errors import DeviceConnectionError, DeviceNotConnectedError
@@ -166,7 +167,7 @@ class HeadsetServer:
             self.config.bind,
             self.config.port,
             process_request=self._process_request,
-            max_size=p.MAX_FRAME_BYTES,
+            max_size=p.MAX_HELLO_BYTES,  # raised per connection once its hello is accepted
             compression=None,
             ping_interval=self.config.ping_interval_s,
             ping_timeout=max(10.0, 3 * self.config.ping_interval_s),
@@ -256,6 +257,9 @@ class HeadsetServer:
         except _RefusedError as refusal:
             await self._refuse(ws, refusal.error, refusal.close_code)
             return None
+        # The frame parser reads this limit before each frame it starts, and a client sends
+        # nothing more before its welcome: from here on the connection takes full-size frames.
+        ws.protocol.max_message_size = p.MAX_FRAME_BYTES
         conn = _Conn(ws, hello.channel, last_seq=hello.seq)
         await self._send(ws, p.encode_welcome(conn.next_seq(), time.monotonic_ns(), hello.channel,
                                               self.session, int(self.config.stale_ms)))  # fmt: skip
@@ -264,7 +268,9 @@ class HeadsetServer:
     async def _handle(self, ws: ServerConnection) -> None:
         try:
             conn = await self._handshake(ws)
-        except ConnectionClosed:  # the client left during the handshake
+        except ConnectionClosed as closed:  # the client left, or sent a frame above the limit
+            if closed.sent is not None and closed.sent.code == CloseCode.MESSAGE_TOO_BIG:
+                self._store.count("refused")
             return
         if conn is None:
             return

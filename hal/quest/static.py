@@ -1,7 +1,9 @@
 """Plain HTTP on the link's port: the WebXR page's built files and the robot model description.
 
 ``GET /`` serves ``index.html`` of the static folder, ``GET /<file>`` any file inside it (never
-outside: paths are resolved and checked), ``GET /model.json`` the JSON from a caller's callable.
+outside: paths are resolved and checked; never a dotfile or anything in a dot folder, which
+answer 404 like a missing file; a path over ``MAX_PATH_CHARS`` answers 414), ``GET /model.json``
+the JSON from a caller's callable.
 The WebSocket endpoint ``/ws`` is left to the handshake.
 """
 
@@ -11,7 +13,7 @@ import http
 import json
 import mimetypes
 from collections.abc import Callable
-from pathlib import Path
+from pathlib import Path, PurePath, PurePosixPath
 from typing import Any
 
 from websockets.datastructures import Headers
@@ -21,6 +23,8 @@ from hal.quest.protocol import WS_PATH
 
 ModelProvider = Callable[[], Any]
 MAX_STATIC_BYTES = 64 * 1024 * 1024
+#: Longest request path served [characters]; file systems refuse longer names anyway.
+MAX_PATH_CHARS = 1024
 
 
 def response(status: http.HTTPStatus, body: bytes, content_type: str) -> Response:
@@ -67,15 +71,29 @@ class StaticSite:
     def _file(self, path: str) -> Response:
         if self.root is None:
             return _text(http.HTTPStatus.NOT_FOUND, "no static folder configured (WebXR page)")
+        if len(path) > MAX_PATH_CHARS:
+            return _text(http.HTTPStatus.REQUEST_URI_TOO_LONG,
+                         f"path of {len(path)} characters; at most {MAX_PATH_CHARS}")  # fmt: skip
         rel = path.lstrip("/") or "index.html"
-        target = (self.root / rel).resolve()
-        if not target.is_relative_to(self.root):
-            return _text(http.HTTPStatus.FORBIDDEN, "path outside the static folder")
-        if target.is_dir():
-            target = target / "index.html"
-        if not target.is_file() or target.stat().st_size > MAX_STATIC_BYTES:
-            return _text(http.HTTPStatus.NOT_FOUND, f"{path} not found")
+        not_found = _text(http.HTTPStatus.NOT_FOUND, f"{path[:200]} not found")
+        try:
+            target = (self.root / rel).resolve()
+            if not target.is_relative_to(self.root):
+                return _text(http.HTTPStatus.FORBIDDEN, "path outside the static folder")
+            if target.is_dir():
+                target = target / "index.html"
+            hidden = _hidden(PurePosixPath(rel)) or _hidden(target.relative_to(self.root))
+            if hidden or not target.is_file() or target.stat().st_size > MAX_STATIC_BYTES:
+                return not_found
+            body = target.read_bytes()
+        except (OSError, ValueError):  # a name too long for the file system, a NUL, a file gone
+            return not_found
         ctype = mimetypes.guess_type(target.name)[0] or "application/octet-stream"
         if target.suffix in (".js", ".mjs"):
             ctype = "text/javascript"
-        return response(http.HTTPStatus.OK, target.read_bytes(), ctype)
+        return response(http.HTTPStatus.OK, body, ctype)
+
+
+def _hidden(rel: PurePath) -> bool:
+    """Whether a relative path names a dotfile or goes through a dot folder (never served)."""
+    return any(part.startswith(".") and part not in (".", "..") for part in rel.parts)
