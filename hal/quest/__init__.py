@@ -1,7 +1,7 @@
 """Headset link: WebSocket + msgpack server (protocol v1, docs/protocol.md), headset simulator."""
 
 from hal.quest.config import QuestConfig
-from hal.quest.health import LinkHealth
+from hal.quest.health import HeadsetLinkHealth
 from hal.quest.link import QuestHeadsetLink
 from hal.quest.protocol import PROTOCOL_VERSION, ProtocolError
 from hal.quest.responder import Responder
@@ -18,9 +18,9 @@ from hal.quest.tls import generate_certificate
 
 __all__ = [
     "PROTOCOL_VERSION",
+    "HeadsetLinkHealth",
     "HeadsetServer",
     "HeadsetSimulator",
-    "LinkHealth",
     "ProtocolError",
     "QuestConfig",
     "QuestHeadsetLink",

@@ -13,7 +13,7 @@ RTT_WINDOW = 256
 
 
 @dataclass(frozen=True, slots=True)
-class LinkHealth:
+class HeadsetLinkHealth:
     """A snapshot of the link. Times in ms, rates in Hz, counters since the server started.
 
     rate_hz / image_rate_hz: messages accepted over the last second. jitter_ms: standard deviation
@@ -78,7 +78,7 @@ class LinkHealth:
 
 @dataclass
 class HealthTracker:
-    """Mutable counters behind LinkHealth; the server updates it under its own lock."""
+    """Mutable counters behind HeadsetLinkHealth; the server updates it under its own lock."""
 
     stale_ns: int
     arrivals: collections.deque[int] = field(default_factory=collections.deque)
@@ -118,7 +118,9 @@ class HealthTracker:
         self.rejected_by_code[code] += 1
         self.last_error = f"{code}: {message}"
 
-    def snapshot(self, pose_conns: int, image_conns: int, ping_s: float | None) -> LinkHealth:
+    def snapshot(
+        self, pose_conns: int, image_conns: int, ping_s: float | None
+    ) -> HeadsetLinkHealth:
         now = time.monotonic_ns()
         _trim(self.arrivals, now)
         _trim(self.image_arrivals, now)
@@ -127,7 +129,7 @@ class HealthTracker:
         console = np.asarray(self.console_ns, dtype=np.float64) / 1e6
         age = None if self.last_sample_ns is None else (now - self.last_sample_ns) / 1e6
         c = self.counts
-        return LinkHealth(
+        return HeadsetLinkHealth(
             connected=pose_conns > 0,
             pose_connections=pose_conns,
             image_connections=image_conns,

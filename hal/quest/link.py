@@ -8,7 +8,7 @@ from typing import Any
 
 from hal.base import HeadsetLink
 from hal.quest.config import QuestConfig
-from hal.quest.health import LinkHealth
+from hal.quest.health import HeadsetLinkHealth
 from hal.quest.server import HeadsetServer
 from hal.quest.static import ModelProvider
 from hal.types import EgocentricImage, Feedback, HeadsetSample, LinkStatus
@@ -84,7 +84,7 @@ class QuestHeadsetLink(HeadsetLink):
     def stale(self) -> bool:
         return not self.is_connected or self.server.stale
 
-    def health(self) -> LinkHealth:
+    def health(self) -> HeadsetLinkHealth:
         """Everything the server measures (rates, round trips, counters)."""
         return self.server.health()
 

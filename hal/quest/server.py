@@ -31,7 +31,7 @@ from hal.errors import DeviceConnectionError, DeviceNotConnectedError
 from hal.quest import protocol as p
 from hal.quest.config import QuestConfig
 from hal.quest.feedback import feedback_message, not_answered_message
-from hal.quest.health import LinkHealth
+from hal.quest.health import HeadsetLinkHealth
 from hal.quest.static import ModelProvider, StaticSite
 from hal.quest.store import LatestStore
 from hal.quest.tls import generate_certificate, server_context
@@ -403,7 +403,7 @@ class HeadsetServer:
         """True when no sample arrived for longer than ``stale_ms`` (or none ever)."""
         return self._store.stale
 
-    def health(self) -> LinkHealth:
+    def health(self) -> HeadsetLinkHealth:
         """A snapshot of rate, round trip, jitter, counters and staleness."""
         newest = self._store.newest_conn()
         ping = newest.ws.latency if newest is not None else None

@@ -15,7 +15,7 @@ from collections.abc import Callable
 from typing import Generic, TypeVar
 
 from hal.errors import DeviceTimeoutError
-from hal.quest.health import HealthTracker, LinkHealth
+from hal.quest.health import HeadsetLinkHealth, HealthTracker
 from hal.types import EgocentricImage, HeadsetSample
 
 C = TypeVar("C")
@@ -147,7 +147,9 @@ class LatestStore(Generic[C]):
             conn = self._sample_conn
             return conn if conn is not None and conn in self._conns else None
 
-    def snapshot(self, pose_conns: int, image_conns: int, ping_s: float | None) -> LinkHealth:
+    def snapshot(
+        self, pose_conns: int, image_conns: int, ping_s: float | None
+    ) -> HeadsetLinkHealth:
         with self._cv:
             return self._health.snapshot(pose_conns, image_conns, ping_s)
 
