@@ -21,7 +21,7 @@ def test_unknown_mode_and_bad_values():
     with pytest.raises(ConfigError, match=r"headset_rate_hz"):
         WorldConfig(headset_rate_hz=30.0)
     with pytest.raises(ConfigError, match=r"world\.seed: expected int"):
-        WorldConfig(seed=True)  # type: ignore[arg-type]
+        WorldConfig(seed=True)
 
 
 def test_unknown_world_field_names_valid_ones():
@@ -39,5 +39,5 @@ def test_toml_unknown_backend_type(tmp_path):
 def test_toml_world_reaches_the_world(tmp_path):
     p = tmp_path / "hal.toml"
     p.write_text('[hal.world]\ntask = "stack"\nseed = 4\n')
-    devices = build_devices(load_hal_config(p))
-    assert devices.world.task == "stack" and devices.world.seed == 4
+    world = build_devices(load_hal_config(p)).world
+    assert world is not None and world.task == "stack" and world.seed == 4

@@ -167,8 +167,10 @@ def test_every_state_in_random_order_take_after_take():
 def test_abandoning_before_y_presses_no_x():
     world = _world(seed=6)
     world.operator.abandon_after_s = 0.2  # gives up while getting ready, before pressing Y
-    y_seen, x_seen = play_take(world, lambda w, k: Feedback(FeedbackState.INFEASIBLE, q=Q_HELD,
-                                                             T_track_base=w.T_world_base))
+    y_seen, x_seen = play_take(
+        world,
+        lambda w, k: Feedback(FeedbackState.INFEASIBLE, q=Q_HELD, T_track_base=w.T_world_base),
+    )
     assert world.operator.abandoned and not y_seen and not x_seen
     assert not world.operator.recording_started
 

@@ -42,11 +42,17 @@ def test_operator_completes_task_by_hand(task):
     assert samples[0].hand_joints.shape == (len(HAND_JOINT_NAMES), 3)
 
 
+def _wrist(world: MockWorld) -> np.ndarray:
+    T = world.headset_sample().T_wrist
+    assert T is not None  # the scripted hand is always tracked
+    return T
+
+
 def test_deterministic_per_seed_and_reset():
     a, b = MockWorld(WorldConfig(seed=7)), MockWorld(WorldConfig(seed=7))
     for w in (a, b):
         w.step(3.0)
-    assert np.array_equal(a.headset_sample().T_wrist, b.headset_sample().T_wrist)
+    assert np.array_equal(_wrist(a), _wrist(b))
     assert np.array_equal(a.render_external().depth, b.render_external().depth)
     c = MockWorld(WorldConfig(seed=8))
     assert not np.allclose(a.T_world_base, c.T_world_base)
@@ -64,18 +70,18 @@ def test_renders_have_the_right_shapes_and_content():
     z = f.depth[valid] * f.depth_scale
     assert z.min() >= 0.28 and z.max() <= 4.0
     ego = cv2.imdecode(np.frombuffer(world.render_egocentric().jpeg, np.uint8), cv2.IMREAD_COLOR)
-    assert ego.shape == (480, 640, 3)
+    assert ego is not None and ego.shape == (480, 640, 3)
 
 
 def test_operator_realigns_to_held_pose():
     world = MockWorld(WorldConfig(seed=2))
     world.step(2.5)
-    held = pinch_pose(world.headset_sample().T_wrist)
+    held = pinch_pose(_wrist(world))
     world.operator.on_feedback(Feedback(FeedbackState.INFEASIBLE))
     world.step(0.3)
     world.operator.on_feedback(Feedback(FeedbackState.AWAITING_REALIGN, held_T_track_tcp=held))
     world.step(2.0)
-    now = pinch_pose(world.headset_sample().T_wrist)
+    now = pinch_pose(_wrist(world))
     assert np.linalg.norm(now[:3, 3] - held[:3, 3]) < 0.01
     assert world.operator.phase == "realign"  # waits for tracking
     world.operator.on_feedback(Feedback(FeedbackState.TRACKING))
@@ -189,7 +195,7 @@ def test_a_motion_failing_again_and_again_bows_towards_the_body_only_once():
     bulge0, speed0 = move.bulge.copy(), move.speed_factor
     for k in range(1, 6):
         op._current = move  # the same motion, resumed, fails again
-        held = pinch_pose(world.headset_sample().T_wrist)
+        held = pinch_pose(_wrist(world))
         op.on_feedback(Feedback(FeedbackState.AWAITING_REALIGN, held_T_track_tcp=held))
         assert op.phase == "realign" and op._queue[0] is move and move.retries == k
         if k == 2:

@@ -49,6 +49,7 @@ def test_sample_round_trip() -> None:
     assert isinstance(msg, p.SampleMessage)
     assert (msg.seq, msg.t, msg.rtt_us) == (7, 123, 900)
     np.testing.assert_allclose(msg.T_head, T_head, atol=1e-6)
+    assert msg.hand_joints is not None
     np.testing.assert_allclose(msg.hand_joints, joints, atol=1e-6)
     assert np.isnan(msg.hand_joints[4]).all()
     assert msg.controller == ControllerState(0.5, 1.0, True, False, (0.25, -1.0))

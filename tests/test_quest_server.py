@@ -120,7 +120,7 @@ def test_sample_feedback_round_trip(server: HeadsetServer) -> None:
             "infeasible", "speed_limit", "recording")  # fmt: skip
 
 
-BAD = [
+BAD: list[tuple[str | bytes, str]] = [
     ("text", "bad_frame"),
     (b"\x93\x01\x02", "bad_frame"),
     (p.pack(valid_sample(seq=5, confidence=math.nan)), "non_finite"),
