@@ -1,4 +1,4 @@
-"""Backend selection: config dataclasses registered by ``(kind, type)``, a TOML loader, a factory.
+"""Backend selection: a TOML loader over the config registries of ``hal.registry``.
 
 A TOML file selects the backends::
 
@@ -12,88 +12,100 @@ A TOML file selects the backends::
     task = "pickplace"
     seed = 0
 
-No file (or a missing section) means the mock world. Backend modules are imported lazily, so a
-config naming ``realsense`` never imports pyrealsense2 until the device is built.
+No file (or a missing section) means the mock world. Each ``[hal.<kind>]`` table is parsed by the
+config dataclass registered under its ``type``; the imports below register every backend's
+config (none of them imports an SDK: see ``hal.registry``).
 """
 
 from __future__ import annotations
 
-import dataclasses
-import importlib
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Literal, overload
 
 from hal.errors import ConfigError
+from hal.mock.config import MockCameraConfig, MockHeadsetConfig, MockRobotConfig
+from hal.quest.config import QuestConfig
+from hal.realsense.config import RealSenseConfig
+from hal.registry import (
+    CAMERAS,
+    HEADSETS,
+    KINDS,
+    ROBOTS,
+    CameraConfig,
+    ConfigRegistry,
+    HeadsetConfig,
+    RobotConfig,
+)
+from hal.ur.config import URConfig
 
-KINDS = ("headset", "camera", "robot")
+__all__ = [
+    "KINDS",
+    "CameraConfig",
+    "HalConfig",
+    "HeadsetConfig",
+    "MockCameraConfig",
+    "MockHeadsetConfig",
+    "MockRobotConfig",
+    "QuestConfig",
+    "RealSenseConfig",
+    "RobotConfig",
+    "URConfig",
+    "backend_types",
+    "config_from_dict",
+    "load_hal_config",
+]
 
-#: (kind, type) -> (config class, device class), as "module:Name" paths imported on demand.
-BACKENDS: dict[tuple[str, str], tuple[str, str]] = {
-    ("headset", "mock"): ("hal.mock.config:MockHeadsetConfig", "hal.mock.headset:MockHeadset"),
-    ("headset", "quest"): ("hal.quest.config:QuestConfig", "hal.quest.link:QuestHeadsetLink"),
-    ("camera", "mock"): ("hal.mock.config:MockCameraConfig", "hal.mock.camera:MockCamera"),
-    ("camera", "realsense"): (
-        "hal.realsense.config:RealSenseConfig",
-        "hal.realsense.camera:RealSenseCamera",
-    ),
-    ("robot", "mock"): ("hal.mock.config:MockRobotConfig", "hal.mock.robot:MockRobot"),
-    ("robot", "ur"): ("hal.ur.config:URConfig", "hal.ur.robot:URRobot"),
-}
-
-
-def _load(path: str) -> Any:
-    module, name = path.split(":")
-    return getattr(importlib.import_module(module), name)
+DeviceConfig = HeadsetConfig | CameraConfig | RobotConfig
+KindRegistry = (ConfigRegistry[HeadsetConfig] | ConfigRegistry[CameraConfig]
+                | ConfigRegistry[RobotConfig])  # fmt: skip
 
 
 def backend_types(kind: str) -> list[str]:
-    return sorted(t for k, t in BACKENDS if k == kind)
+    """The registered ``type`` strings of a device kind."""
+    return _registry(kind, f"[hal.{kind}]").types()
 
 
-def config_from_dict(kind: str, data: dict[str, Any], where: str = "") -> Any:
-    """Build the config dataclass of one backend from a TOML table; errors name the field."""
+@overload
+def config_from_dict(kind: Literal["headset"], data: dict[str, object],
+                     where: str = "") -> HeadsetConfig: ...  # fmt: skip
+@overload
+def config_from_dict(kind: Literal["camera"], data: dict[str, object],
+                     where: str = "") -> CameraConfig: ...  # fmt: skip
+@overload
+def config_from_dict(kind: Literal["robot"], data: dict[str, object],
+                     where: str = "") -> RobotConfig: ...  # fmt: skip
+@overload
+def config_from_dict(kind: str, data: dict[str, object], where: str = "") -> DeviceConfig: ...
+def config_from_dict(kind: str, data: dict[str, object], where: str = "") -> DeviceConfig:
+    """The config dataclass of one backend from a ``[hal.<kind>]`` table (``type`` absent:
+    mock). Errors name ``where`` (default ``[hal.<kind>]``) and the field, and list the valid
+    kinds, types or fields."""
     where = where or f"[hal.{kind}]"
-    if kind not in KINDS:
-        raise ConfigError(f"{where}: unknown device kind {kind!r}; valid kinds: {', '.join(KINDS)}")
-    data = dict(data)
-    type_ = data.pop("type", "mock")
-    if (kind, type_) not in BACKENDS:
-        raise ConfigError(
-            f"{where}.type: unknown {kind} backend {type_!r}; "
-            f"valid choices: {', '.join(backend_types(kind))}"
-        )
-    cls = _load(BACKENDS[(kind, type_)][0])
-    names = {f.name for f in dataclasses.fields(cls) if f.init}
-    unknown = sorted(set(data) - names)
-    if unknown:
-        raise ConfigError(
-            f"{where}: unknown field(s) {', '.join(unknown)} for type {type_!r}; "
-            f"valid fields: {', '.join(sorted(names - {'type'}))}"
-        )
-    try:
-        return cls(**data)
-    except TypeError as exc:
-        raise ConfigError(f"{where}: {exc}") from exc
-    except ValueError as exc:
-        raise ConfigError(f"{where}: {exc}") from exc
+    return _registry(kind, where).parse(data, where)
+
+
+def _registry(kind: str, where: str) -> KindRegistry:
+    if kind == "headset":
+        return HEADSETS
+    if kind == "camera":
+        return CAMERAS
+    if kind == "robot":
+        return ROBOTS
+    raise ConfigError(f"{where}: unknown device kind {kind!r}; valid kinds: {', '.join(KINDS)}")
 
 
 @dataclass
 class HalConfig:
-    """Which backend each device kind uses, plus the shared mock world's settings."""
+    """Which backend each device kind uses, plus the shared mock world's settings (the
+    ``WorldConfig`` fields of ``hal.mock.world``). source: where it was read from."""
 
-    headset: Any = None
-    camera: Any = None
-    robot: Any = None
-    world: dict[str, Any] = field(default_factory=dict)
+    headset: HeadsetConfig = field(default_factory=MockHeadsetConfig)
+    camera: CameraConfig = field(default_factory=MockCameraConfig)
+    robot: RobotConfig = field(default_factory=MockRobotConfig)
+    world: dict[str, object] = field(default_factory=dict)
     source: str = "<defaults: mock world>"
-
-    def __post_init__(self) -> None:
-        for kind in KINDS:
-            if getattr(self, kind) is None:
-                setattr(self, kind, config_from_dict(kind, {}))
 
 
 def load_hal_config(path: str | Path | None = None) -> HalConfig:
@@ -110,22 +122,19 @@ def load_hal_config(path: str | Path | None = None) -> HalConfig:
     hal = raw.get("hal", {})
     if not isinstance(hal, dict):
         raise ConfigError(f"hal config {p}: [hal] must be a table")
-    unknown = sorted(set(hal) - {*KINDS, "world"})
+    sections = (*KINDS, "world")
+    unknown = sorted(set(hal) - set(sections))
     if unknown:
         raise ConfigError(
             f"hal config {p}: unknown section(s) {', '.join('[hal.' + u + ']' for u in unknown)}; "
-            f"valid sections: {', '.join('[hal.' + k + ']' for k in (*KINDS, 'world'))}"
+            f"valid sections: {', '.join('[hal.' + k + ']' for k in sections)}"
         )
-    kwargs: dict[str, Any] = {
-        kind: config_from_dict(kind, hal.get(kind, {}), f"{p} [hal.{kind}]") for kind in KINDS
-    }
-    return HalConfig(**kwargs, world=dict(hal.get("world", {})), source=str(p))
-
-
-def device_class(config: Any) -> Any:
-    """The device class for a backend config (imports the backend module, not yet its SDK)."""
-    for (_kind, _type), (cfg_path, dev_path) in BACKENDS.items():
-        module, name = cfg_path.split(":")
-        if type(config).__name__ == name and type(config).__module__ == module:
-            return _load(dev_path)
-    raise ConfigError(f"no backend registered for config {type(config).__name__}")
+    for name in sections:
+        if not isinstance(hal.get(name, {}), dict):
+            raise ConfigError(f"hal config {p}: [hal.{name}] must be a table")
+    return HalConfig(
+        headset=config_from_dict("headset", hal.get("headset", {}), f"{p} [hal.headset]"),
+        camera=config_from_dict("camera", hal.get("camera", {}), f"{p} [hal.camera]"),
+        robot=config_from_dict("robot", hal.get("robot", {}), f"{p} [hal.robot]"),
+        world=dict(hal.get("world", {})), source=str(p),
+    )  # fmt: skip

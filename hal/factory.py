@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from hal.base import HeadsetLink, RgbdCamera, RobotArm
-from hal.config import KINDS, HalConfig, device_class
+from hal.config import HalConfig
 
 if TYPE_CHECKING:
     from hal.mock.world import MockWorld
@@ -28,17 +28,14 @@ class Devices:
 
 
 def build_devices(hal_config: HalConfig) -> Devices:
-    """Instantiate (not connect) every device of ``hal_config``. hal_config.world holds the
-    WorldConfig fields of the shared mock world; unknown fields raise ConfigError naming the
-    valid ones. Non-mock backends are built as ``device_class(cfg)(cfg)``."""
-    configs = {kind: getattr(hal_config, kind) for kind in KINDS}
+    """Instantiate (not connect) every device of ``hal_config``, each by its config's ``build``
+    (which imports the backend module). hal_config.world holds the WorldConfig fields of the
+    shared mock world, made when any backend is ``mock``; unknown fields raise ConfigError
+    naming the valid ones."""
+    h, c, r = hal_config.headset, hal_config.camera, hal_config.robot
     world = None
-    if any(getattr(c, "type", None) == "mock" for c in configs.values()):
+    if "mock" in (h.type, c.type, r.type):
         from hal.mock.world import MockWorld, WorldConfig
 
         world = MockWorld(WorldConfig.from_dict(dict(hal_config.world)))
-    devices: dict[str, Any] = {}
-    for kind, cfg in configs.items():
-        cls = device_class(cfg)
-        devices[kind] = cls(cfg, world=world) if cfg.type == "mock" else cls(cfg)
-    return Devices(devices["headset"], devices["camera"], devices["robot"], world)
+    return Devices(h.build(world), c.build(world), r.build(world), world)

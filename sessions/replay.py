@@ -238,13 +238,13 @@ def replay_file(path: str | Path, robot: str = "mock", hal_config: str | None = 
     ep = read_aligned(path, AlignConfig(images=False))
     if robot == "mock":
         return replay_mock(ep)
-    from hal.config import device_class, load_hal_config
+    from hal.config import load_hal_config
 
     cfg = load_hal_config(hal_config).robot
-    if getattr(cfg, "type", None) != "ur":
+    if cfg.type != "ur":
         raise ReplayError(f"--robot ur needs a HAL config whose [hal.robot] type is 'ur' (got "
-                          f"{getattr(cfg, 'type', None)!r} from {hal_config or 'defaults'})")
-    arm = device_class(cfg)(cfg)
+                          f"{cfg.type!r} from {hal_config or 'defaults'})")
+    arm = cfg.build(None)
     with arm:
         return replay_real(ep, arm)
 

@@ -7,7 +7,7 @@ import time
 import numpy as np
 import pytest
 
-from hal.config import config_from_dict, device_class
+from hal.config import config_from_dict
 from hal.errors import ConfigError, DeviceNotConnectedError, DeviceTimeoutError
 from hal.quest.config import QuestConfig
 from hal.quest.link import QuestHeadsetLink
@@ -20,7 +20,7 @@ from hal.types import Feedback
 def test_registry_builds_quest_link() -> None:
     config = config_from_dict("headset", {"type": "quest", "port": 0, "token": "abcdefgh12"})
     assert isinstance(config, QuestConfig)
-    assert device_class(config) is QuestHeadsetLink
+    assert type(config.build(None)) is QuestHeadsetLink
 
 
 @pytest.mark.parametrize(

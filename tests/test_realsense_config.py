@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from hal.config import config_from_dict, device_class
+from hal.config import config_from_dict
 from hal.errors import ConfigError, MissingExtraError
 from hal.realsense import RealSenseCamera, RealSenseConfig
 from hal.realsense.clock import FrameClock
@@ -19,7 +19,7 @@ def test_config_selects_the_realsense_backend() -> None:
     )
     assert isinstance(config, RealSenseConfig)
     assert config.filters == ("spatial",)
-    assert device_class(config) is RealSenseCamera
+    assert type(config.build(None)) is RealSenseCamera
 
 
 @pytest.mark.parametrize(

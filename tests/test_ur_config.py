@@ -8,7 +8,7 @@ import sys
 import numpy as np
 import pytest
 
-from hal.config import config_from_dict, device_class
+from hal.config import config_from_dict
 from hal.errors import ConfigError, DeviceConnectionError, MissingExtraError
 from hal.types import SafetyMode
 from hal.ur import URConfig, URRobot, safety_mode_from_ur
@@ -28,7 +28,7 @@ def test_config_selects_the_ur_backend() -> None:
     config = config_from_dict("robot", {"type": "ur", "host": "192.168.1.10", "frequency": 500})
     assert isinstance(config, URConfig)
     assert config.frequency == 500
-    assert device_class(config) is URRobot
+    assert type(config.build(None)) is URRobot
     no_gripper = config_from_dict("robot", {"type": "ur", "host": "ur3e", "gripper_output": -1})
     assert no_gripper.gripper_output is None
 

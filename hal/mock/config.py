@@ -1,10 +1,19 @@
-"""Config dataclasses of the mock backends (registered in hal.config.BACKENDS as type 'mock')."""
+"""Config dataclasses of the mock backends, registered as type ``mock`` of each device kind
+(``hal.registry``); ``build`` imports the device module."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from hal.errors import ConfigError
+from hal.registry import CAMERAS, HEADSETS, ROBOTS
+
+if TYPE_CHECKING:
+    from hal.mock.camera import MockCamera
+    from hal.mock.headset import MockHeadset
+    from hal.mock.robot import MockRobot
+    from hal.mock.world import MockWorld
 
 
 def _positive(where: str, name: str, value: float) -> None:
@@ -12,6 +21,7 @@ def _positive(where: str, name: str, value: float) -> None:
         raise ConfigError(f"{where}.{name}: must be > 0, got {value}")
 
 
+@HEADSETS.register("mock")
 @dataclass(frozen=True)
 class MockHeadsetConfig:
     """Mock headset: samples of the shared MockWorld's scripted operator.
@@ -31,7 +41,14 @@ class MockHeadsetConfig:
                 f"[hal.headset].image_period_s: must be >= 0, got {self.image_period_s}"
             )
 
+    def build(self, world: MockWorld | None) -> MockHeadset:
+        """The mock headset over ``world`` (None: a world of its own)."""
+        from hal.mock.headset import MockHeadset
 
+        return MockHeadset(self, world)
+
+
+@CAMERAS.register("mock")
 @dataclass(frozen=True)
 class MockCameraConfig:
     """Mock RealSense: the external view of the shared MockWorld at ``fps`` [Hz]."""
@@ -43,7 +60,14 @@ class MockCameraConfig:
     def __post_init__(self) -> None:
         _positive("[hal.camera]", "fps", self.fps)
 
+    def build(self, world: MockWorld | None) -> MockCamera:
+        """The mock camera over ``world`` (None: a world of its own)."""
+        from hal.mock.camera import MockCamera
 
+        return MockCamera(self, world)
+
+
+@ROBOTS.register("mock")
 @dataclass(frozen=True)
 class MockRobotConfig:
     """Mock UR3e: the shared MockWorld's kinematic arm. servo_dt_s: the servo period the
@@ -55,3 +79,9 @@ class MockRobotConfig:
 
     def __post_init__(self) -> None:
         _positive("[hal.robot]", "servo_dt_s", self.servo_dt_s)
+
+    def build(self, world: MockWorld | None) -> MockRobot:
+        """The mock arm over ``world`` (None: a world of its own)."""
+        from hal.mock.robot import MockRobot
+
+        return MockRobot(self, world)

@@ -4,8 +4,14 @@ from __future__ import annotations
 
 import ipaddress
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from hal.errors import ConfigError
+from hal.registry import HEADSETS
+
+if TYPE_CHECKING:
+    from hal.mock.world import MockWorld
+    from hal.quest.link import QuestHeadsetLink
 
 DEFAULT_PORT = 8765
 LOOPBACK_NAMES = ("localhost",)
@@ -21,6 +27,7 @@ def is_loopback(bind: str) -> bool:
         return False
 
 
+@HEADSETS.register("quest")
 @dataclass
 class QuestConfig:
     """Headset link server settings.
@@ -68,3 +75,9 @@ class QuestConfig:
             raise ConfigError(f"stale_ms: {self.stale_ms!r} must be in [1, 10000] ms")
         if not (isinstance(self.ping_interval_s, int | float) and self.ping_interval_s > 0):
             raise ConfigError(f"ping_interval_s: {self.ping_interval_s!r} must be > 0 s")
+
+    def build(self, world: MockWorld | None) -> QuestHeadsetLink:
+        """The headset link server (not started); world is not used."""
+        from hal.quest.link import QuestHeadsetLink
+
+        return QuestHeadsetLink(self)

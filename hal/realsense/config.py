@@ -4,13 +4,20 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from hal.errors import ConfigError
+from hal.registry import CAMERAS
+
+if TYPE_CHECKING:
+    from hal.mock.world import MockWorld
+    from hal.realsense.camera import RealSenseCamera
 
 #: Depth post-filters that keep the depth image's size (decimation would not, so it is absent).
 FILTERS = ("spatial", "temporal", "hole_filling")
 
 
+@CAMERAS.register("realsense")
 @dataclass(frozen=True)
 class RealSenseConfig:
     """An Intel RealSense D4xx (or a recording of one) giving colour + depth aligned to colour.
@@ -68,3 +75,9 @@ class RealSenseConfig:
                 )
         if not self.frame_timeout_s > 0:
             raise ConfigError(f"frame_timeout_s: must be > 0 s, got {self.frame_timeout_s!r}")
+
+    def build(self, world: MockWorld | None) -> RealSenseCamera:
+        """The camera (pyrealsense2 is imported when it connects); world is not used."""
+        from hal.realsense.camera import RealSenseCamera
+
+        return RealSenseCamera(self)

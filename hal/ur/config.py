@@ -5,8 +5,14 @@ from __future__ import annotations
 import ipaddress
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from hal.errors import ConfigError
+from hal.registry import ROBOTS
+
+if TYPE_CHECKING:
+    from hal.mock.world import MockWorld
+    from hal.ur.robot import URRobot
 
 #: Ports of a UR controller; ur_rtde's clients use these fixed numbers.
 RTDE_PORT, DASHBOARD_PORT, SCRIPT_PORT = 30004, 29999, 30003
@@ -19,6 +25,7 @@ def _check_range(name: str, value: float, low: float, high: float, unit: str) ->
         raise ConfigError(f"{name}: {value} {unit} is outside [{low}, {high}] {unit}")
 
 
+@ROBOTS.register("ur")
 @dataclass(frozen=True)
 class URConfig:
     """A UR3e reached over RTDE; the control loop runs in a process of its own.
@@ -81,3 +88,9 @@ class URConfig:
                 "gripper_output: a standard digital output 0-7 or absent, "
                 f"got {self.gripper_output!r}"
             )
+
+    def build(self, world: MockWorld | None) -> URRobot:
+        """The arm (ur_rtde is imported when it connects); world is not used."""
+        from hal.ur.robot import URRobot
+
+        return URRobot(self)
