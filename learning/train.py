@@ -176,14 +176,13 @@ def train(opts: TrainOptions, progress: Progress | None = None) -> TrainResult:
     metrics = (out / "metrics.jsonl").open("a") if rank == 0 else None
     model.train()
     t0 = time.monotonic()
-    # DDP(model).module is model: the loss is computed on it, DDP's hooks average the gradients
-    loss_fn = model.loss
+    loss_fn = net.module.loss if world > 1 else net.loss  # type: ignore[union-attr]
     last: TrainProgress | None = None
     for step in range(start, c.steps):
         lr = set_lr(optimizer, step, c.steps)
         b = {k: v.to(device) for k, v in sample_batch(data, c.batch_size, gen).items()}
         images = color_jitter(b["images"], c.color_jitter, gen)
-        losses = loss_fn(images, b["state"], b["actions"], b["is_pad"], b["action_valid"])
+        losses = loss_fn(images, b["state"], b["actions"], b["is_pad"], b["action_valid"])  # type: ignore[operator]
         if not torch.isfinite(losses.total):
             raise FloatingPointError(f"step {step}: loss is {losses.total.item()}; stopping")
         optimizer.zero_grad(set_to_none=True)

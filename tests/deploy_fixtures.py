@@ -19,7 +19,7 @@ from learning.synthetic import synthetic_episode
 from learning.train import TrainOptions, train
 
 #: The mock world rendered small: the dry runs check the loop, not the images.
-SMALL_WORLD_HAL = '[hal.world]\nwidth = 160\nheight = 120\nseed = 3\n'
+SMALL_WORLD_HAL = "[hal.world]\nwidth = 160\nheight = 120\nseed = 3\n"
 
 #: How long the slowed host spends on each external render [s]: more than the 200 ms watchdog,
 #: so a wall-clock loop over the mock world stops "stale" on its first tick.

@@ -73,9 +73,10 @@ def test_train_save_resume_deploy(dataset, tmp_path, capsys, monkeypatch) -> Non
     assert r.end in ("timeout", "success") or r.end.startswith("stopped: ")
     # the CLI dry run on the mock robot, on the mock world's clock: its whole duration, end to
     # end with the policy (it stopped "stale" or found no egocentric image on the wall clock)
-    assert main(
-        ["deploy", "--checkpoint", str(run), "--robot", "mock", "--duration", "1.0", "--json"]
-    ) == 0
+    assert (
+        main(["deploy", "--checkpoint", str(run), "--robot", "mock", "--duration", "1.0", "--json"])
+        == 0
+    )
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert summary["reason"] == "duration" and summary["ticks"] == 25 and summary["simulated"]
     assert summary["commands"] > 0 and summary["refusals"] == []
