@@ -9,6 +9,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from polling import wait_until
 from test_sessions_helpers import record_episode
 from textual.coordinate import Coordinate
 from textual.pilot import Pilot
@@ -259,3 +260,33 @@ async def test_the_mock_operators_takes_are_marked(store_with_episodes: Path) ->
         screen.query_one("#filter", Input).value = "mock"
         await pilot.pause()
         assert [r.task for r in screen.shown] == ["stack"]
+
+
+@pytest.mark.slow
+def test_the_console_session_stores_who_took_each_episode(data_dir: Path) -> None:
+    """On the mock world the simulated operator takes episodes by itself (Y): those carry its
+    name; one the user starts with r carries none."""
+    from console.live_backend import SessionLive
+    from hal.config import load_hal_config
+
+    live = SessionLive(load_hal_config(None), data_dir)
+    try:
+        live.start(lambda status: None, lambda event: None)
+        assert live.session is not None
+        store = live.session.store
+
+        def operators() -> list[str]:
+            return [r.operator for r in store.list() if r.status != "recording"]
+
+        assert wait_until(lambda: MOCK_OPERATOR in operators(), attempts=12_000), operators()
+        assert wait_until(lambda: not live.recording, attempts=6_000)
+        live.start_recording()
+        assert live.session is not None and live.session.capture is not None
+        mine = live.session.capture.id
+        assert wait_until(lambda: live.status().elapsed_s > 1.0, attempts=3_000)
+        live.stop_recording()
+    finally:
+        live.close()
+    with EpisodeStore(data_dir) as index:
+        assert index.get(mine).operator == ""
+        assert all(r.operator == MOCK_OPERATOR for r in index.list() if r.id != mine)
