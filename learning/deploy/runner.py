@@ -169,9 +169,10 @@ def build_deploy_devices(request: DeployRequest) -> DeployDevices:
         hal.robot = config_from_dict("robot", {"type": request.robot})
     simulated = hal.robot.type == "mock"
     if simulated:  # the dry run is the mock world wholesale (see the module docstring)
-        for kind in ("camera", "headset"):
-            if getattr(hal, kind).type != "mock":
-                setattr(hal, kind, config_from_dict(kind, {"type": "mock"}))
+        if hal.camera.type != "mock":
+            hal.camera = config_from_dict("camera", {"type": "mock"})
+        if hal.headset.type != "mock":
+            hal.headset = config_from_dict("headset", {"type": "mock"})
     hal.world = {"mode": "robot", **hal.world, "realtime": not simulated}
     d = build_devices(hal)
     if d.robot is None or d.camera is None:
