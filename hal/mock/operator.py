@@ -68,6 +68,8 @@ class TaskOperator:
         p_too_low: float = 0.1,
         abandon_after_s: float = ABANDON_AFTER_S,
     ) -> None:
+        if not (np.isfinite(abandon_after_s) and abandon_after_s > 0):
+            raise ValueError(f"abandon_after_s must be a duration > 0 [s], got {abandon_after_s}")
         self.task = task
         #: World time [s] not tracking, summed over the take, after which the take is given up.
         self.abandon_after_s = abandon_after_s
