@@ -34,6 +34,9 @@ _P0_LOCAL = np.array([(*c.p0, 1.0) for c in LINK_CAPSULES])
 _P1_LOCAL = np.array([(*c.p1, 1.0) for c in LINK_CAPSULES])
 _FRAME = np.array([c.frame for c in LINK_CAPSULES])
 _RADIUS = np.array([c.radius for c in LINK_CAPSULES])
+#: The finger capsules and the side (tool0 x sign) each sits on.
+_FINGER = np.array([i for i, c in enumerate(LINK_CAPSULES) if c.name.startswith("finger_")])
+_FINGER_SIDE = np.sign([LINK_CAPSULES[i].p0[0] for i in _FINGER])
 #: Grasp-zone centre in tool0: between the finger pads.
 _GRASP_CENTRE_TOOL0 = np.array([0.0, 0.0, GRIPPER.tcp_depth, 1.0])
 
@@ -43,16 +46,25 @@ ExcludeCapsule = tuple[Sequence[float], Sequence[float], float]
 
 
 def capsules_in_base(
-    q: object, frames: FloatArray | None = None
+    q: object, frames: FloatArray | None = None, opening_m: float | None = None
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Axes of :data:`LINK_CAPSULES` in the base frame: (p0 (n, 3), p1 (n, 3), radius (n,)) [m].
 
-    frames: precomputed :func:`joint_frames` of q (skips recomputing them).
+    frames: precomputed :func:`joint_frames` of q (skips recomputing them); opening_m: distance
+    between the finger pads [m] to place the fingers at (None: fully open, as the collision
+    model has them).
     """
     F = joint_frames(q) if frames is None else frames
     Fc = F[_FRAME]
-    p0 = np.einsum("nij,nj->ni", Fc, _P0_LOCAL)[:, :3]
-    p1 = np.einsum("nij,nj->ni", Fc, _P1_LOCAL)[:, :3]
+    p0_local, p1_local = _P0_LOCAL, _P1_LOCAL
+    if opening_m is not None:
+        if not (math.isfinite(opening_m) and 0.0 <= opening_m <= GRIPPER.stroke + 1e-9):
+            raise ValueError(f"opening_m must be in [0, {GRIPPER.stroke}] [m], got {opening_m}")
+        x = 0.5 * opening_m + GRIPPER.finger_radius
+        p0_local, p1_local = _P0_LOCAL.copy(), _P1_LOCAL.copy()
+        p0_local[_FINGER, 0] = p1_local[_FINGER, 0] = _FINGER_SIDE * x
+    p0 = np.einsum("nij,nj->ni", Fc, p0_local)[:, :3]
+    p1 = np.einsum("nij,nj->ni", Fc, p1_local)[:, :3]
     return p0, p1, _RADIUS.copy()
 
 

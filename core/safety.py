@@ -1,10 +1,12 @@
 """The deployment safety gate: every joint command a policy produces passes here first.
 
 A command is refused (never clipped into something else) when it is non-finite, outside the joint
-limits, would move a joint faster than its speed limit over one control period, jumps too far
-from the measured configuration, puts the robot in self-collision, or collides with the live
-environment (depth cloud with the robot's own body removed). The caller stops the robot on a
-refusal; :class:`SafetyGate` keeps a log of every refusal with its reason.
+limits, would move a joint faster than its speed limit over one control period, leads the measured
+configuration by more than the arm can move in ``lag_ticks`` periods at that limit, reaches below
+the table plane or out of the workspace box (hard limits, base frame), puts the robot in
+self-collision, or collides with the live environment (the depth cloud minus what the camera sees
+of the robot, see ``learning.deploy.environment``). The caller stops the robot on a refusal;
+:class:`SafetyGate` keeps a log of every refusal with its reason.
 """
 
 from __future__ import annotations
@@ -17,7 +19,8 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from core.robot import JOINT_NAMES, Q_MAX, Q_MIN, QD_MAX
+from core.environment import capsules_in_base
+from core.robot import JOINT_NAMES, LINK_CAPSULES, Q_MAX, Q_MIN, QD_MAX
 
 FloatArray = NDArray[np.float64]
 
@@ -27,6 +30,8 @@ class SafetyReason(enum.StrEnum):
     JOINT_LIMIT = "joint_limit"
     SPEED_LIMIT = "speed_limit"
     STEP_LIMIT = "step_limit"
+    TABLE = "table"
+    WORKSPACE = "workspace"
     SELF_COLLISION = "self_collision"
     ENVIRONMENT_COLLISION = "environment_collision"
     STALE = "stale"
@@ -39,28 +44,66 @@ class CollisionCheck(Protocol):
     def in_collision(self, q: object) -> bool: ...
 
 
+Vec3 = tuple[float, float, float]
+_AXES = "xyz"
+
+
 @dataclass(frozen=True)
 class SafetyConfig:
-    """Limits for deployment. q_min/q_max [rad] (default the UR3e's, shrunk by ``limit_margin``);
-    qd_max [rad/s] = UR3e limits x ``speed_scale``; max_deviation [rad]: largest allowed distance
-    (per joint) of a command from the measured q; dt: control period [s] (25 Hz)."""
+    """Limits for deployment, in the robot base frame.
+
+    q_min/q_max [rad]: joint limits (default the UR3e's), shrunk by ``limit_margin`` [rad];
+    qd_max [rad/s] = UR3e limits x ``speed_scale``; dt: control period [s] (25 Hz);
+    lag_ticks: how many control periods of motion at qd_max a command may lead the measured q
+    (the arm's tracking lag: one period of command plus the servo's time constant), so the step
+    bound is ``max_deviation`` = qd_max x dt x lag_ticks per joint [rad];
+    table_z [m]: z of the table top; no checked capsule may reach below it. The default 0 is the
+    base's mounting plane, the table top for an arm bolted to the table it works on (as in the
+    mock world); None for no table plane (an arm on a pedestal that reaches below its mount);
+    workspace_min / workspace_max [m]: corners of a box every checked capsule must stay inside
+    (None: no box); hard_limit_exempt: capsules fixed at the mount, not checked against either.
+    """
 
     q_min: FloatArray = field(default_factory=lambda: Q_MIN.copy())
     q_max: FloatArray = field(default_factory=lambda: Q_MAX.copy())
     limit_margin: float = np.deg2rad(2.0)
     speed_scale: float = 0.5
-    max_deviation: float = 0.25
+    lag_ticks: float = 1.5
     dt: float = 1.0 / 25.0
+    table_z: float | None = 0.0
+    workspace_min: Vec3 | None = None
+    workspace_max: Vec3 | None = None
+    hard_limit_exempt: tuple[str, ...] = ("base", "shoulder")
 
     def __post_init__(self) -> None:
         if not 0 < self.speed_scale <= 1:
             raise ValueError(f"speed_scale must be in (0, 1], got {self.speed_scale}")
-        if self.dt <= 0 or self.max_deviation <= 0:
-            raise ValueError("dt and max_deviation must be > 0")
+        if not (self.dt > 0 and self.lag_ticks > 0):
+            raise ValueError(f"dt and lag_ticks must be > 0, got {self.dt}, {self.lag_ticks}")
+        if self.table_z is not None and not np.isfinite(self.table_z):
+            raise ValueError(f"table_z must be finite [m] or None, got {self.table_z}")
+        if (self.workspace_min is None) != (self.workspace_max is None):
+            raise ValueError("workspace_min and workspace_max go together (both or neither)")
+        if self.workspace_min is not None and self.workspace_max is not None:
+            lo, hi = np.asarray(self.workspace_min, float), np.asarray(self.workspace_max, float)
+            if lo.shape != (3,) or hi.shape != (3,) or not np.all(np.isfinite(lo + hi)):
+                raise ValueError("workspace_min/max must be finite (x, y, z) [m]")
+            if np.any(lo >= hi):
+                raise ValueError(f"workspace_min {lo.tolist()} must be below workspace_max "
+                                 f"{hi.tolist()} on every axis")  # fmt: skip
+        names = [c.name for c in LINK_CAPSULES]
+        unknown = sorted(set(self.hard_limit_exempt) - set(names))
+        if unknown:
+            raise ValueError(f"hard_limit_exempt {unknown} are not capsules; valid: {names}")
 
     @property
     def qd_max(self) -> FloatArray:
         return QD_MAX * self.speed_scale
+
+    @property
+    def max_deviation(self) -> FloatArray:
+        """Largest distance [rad] per joint of a command from the measured q."""
+        return self.qd_max * self.dt * self.lag_ticks
 
 
 @dataclass(frozen=True)
@@ -77,6 +120,38 @@ class SafetyDecision:
 def _worst(excess: FloatArray) -> str:
     j = int(np.argmax(excess))
     return JOINT_NAMES[j]
+
+
+def hard_limit_violation(config: SafetyConfig, q: FloatArray) -> tuple[SafetyReason, str] | None:
+    """The table plane and the workspace box of ``config`` against the robot's capsules at q
+    [rad] (fingers fully open): the reason and a detail naming the capsule and how far it is
+    out, or None. A capsule's extent along an axis is its endpoints' range +- its radius."""
+    p0, p1, r = capsules_in_base(q)
+    keep = np.array([c.name not in config.hard_limit_exempt for c in LINK_CAPSULES])
+    names = [c.name for c, k in zip(LINK_CAPSULES, keep, strict=True) if k]
+    lo = np.minimum(p0, p1)[keep] - r[keep, None]
+    hi = np.maximum(p0, p1)[keep] + r[keep, None]
+    if config.table_z is not None:
+        below = config.table_z - lo[:, 2]
+        k = int(np.argmax(below))
+        if below[k] > 0.0:
+            return SafetyReason.TABLE, (
+                f"{names[k]} {below[k] * 1e3:.1f} mm below the table top "
+                f"(z = {config.table_z:.3f} m in the base frame)"
+            )
+    if config.workspace_min is not None and config.workspace_max is not None:
+        wmin, wmax = np.asarray(config.workspace_min), np.asarray(config.workspace_max)
+        out = np.concatenate([wmin - lo, hi - wmax], axis=1)  # (n, 6): -x -y -z +x +y +z
+        worst = int(np.argmax(out))
+        k, a = divmod(worst, 6)
+        if out[k, a] > 0.0:
+            side, axis = ("<", ">")[a // 3], _AXES[a % 3]
+            bound = (wmin, wmax)[a // 3][a % 3]
+            return SafetyReason.WORKSPACE, (
+                f"{names[k]} {out[k, a] * 1e3:.1f} mm outside the workspace box "
+                f"({axis} {side} {bound:.3f} m in the base frame)"
+            )
+    return None
 
 
 class SafetyGate:
@@ -145,11 +220,19 @@ class SafetyGate:
                 t_ns,
             )
         dev = np.abs(q - qn)
-        if np.any(dev > c.max_deviation):
-            j = _worst(dev)
+        lead = c.max_deviation
+        if np.any(dev > lead):
+            k = JOINT_NAMES.index(_worst(dev / lead))
             return self.refuse(
-                q, SafetyReason.STEP_LIMIT, f"{j} {dev.max():.3f} rad from the measured q", t_ns
+                q,
+                SafetyReason.STEP_LIMIT,
+                f"{JOINT_NAMES[k]} {dev[k]:.3f} rad from the measured q > {lead[k]:.3f} rad "
+                f"({c.lag_ticks:g} ticks at its speed limit)",
+                t_ns,
             )
+        hard = hard_limit_violation(c, q)
+        if hard is not None:
+            return self.refuse(q, *hard, t_ns)
         if self.self_collision is not None and self.self_collision.in_collision(q):
             return self.refuse(q, SafetyReason.SELF_COLLISION, "commanded q self-collides", t_ns)
         if self.environment is not None and self.environment.in_collision(q):

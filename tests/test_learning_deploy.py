@@ -80,8 +80,8 @@ def test_safety_gate_refuses_each_violation() -> None:
     for reason, cmd in cases.items():
         d = gate.check(cmd, q)
         assert not d.ok and d.reason is reason, (reason, d)
-    far = SafetyGate(SafetyConfig(dt=dt, max_deviation=0.05))
-    assert far.check(q + 0.06, q).reason is SafetyReason.STEP_LIMIT
+    far = SafetyGate(SafetyConfig(dt=dt, lag_ticks=0.5))
+    assert far.check(q + 0.04, q).reason is SafetyReason.STEP_LIMIT  # base bound 0.031 rad
     assert SafetyGate(self_collision=Always()).check(q, q).reason is SafetyReason.SELF_COLLISION
     env = SafetyGate(environment=Always())
     assert env.check(q, q).reason is SafetyReason.ENVIRONMENT_COLLISION

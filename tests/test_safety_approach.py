@@ -96,7 +96,7 @@ def make_rig(box: tuple[float, float, float] | None = None, seed: int = 5) -> Ri
     if box is not None:  # a box on the table, replacing the random clutter
         T = np.eye(4)
         T[:2, 3] = box[:2]
-        world.clutter = [Clutter(T, (0.08, 0.08, box[2]), (150, 60, 60))]
+        world.clutter = [Clutter(T, (0.16, 0.16, box[2]), (150, 60, 60))]
     robot, camera = MockRobot(world=world), MockCamera(world=world)
     robot.connect()
     camera.connect()

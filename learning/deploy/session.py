@@ -4,15 +4,15 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from core.collision import Environment, RobotCollision, capsules_in_base
+from core.collision import RobotCollision
 from core.safety import SafetyConfig, SafetyDecision, SafetyGate
 from hal.base import HeadsetLink, RgbdCamera, RobotArm
 from learning.checkpoint import PolicyBundle
+from learning.deploy.environment import EnvironmentUpdater
 from learning.deploy.loop import ControlLoop, DeployConfig
 from learning.deploy.policy import Observation, PolicyRunner
 from learning.deploy.sources import DeployCalibration, HalSource
@@ -27,32 +27,7 @@ log = logging.getLogger(__name__)
 #: the stale recordings that made every rollout fail had it 1.9 m / 130-150 deg away.
 CAMERA_TOLERANCE = (0.4, 30.0)
 
-#: The robot's own body is removed from the depth cloud with its capsules inflated by this [m]
-#: (calibration error, depth noise at the silhouette).
-SELF_MARGIN_M = 0.03
 ACTION_SPACES = ("auto", "joint", "pose")
-
-
-@dataclass
-class EnvironmentUpdater:
-    """Rebuilds the gate's environment from the observation's depth every ``every`` ticks, with
-    the robot's own capsules (at the measured q) cut out of the cloud."""
-
-    gate: SafetyGate
-    every: int = 5
-    voxel: float = 0.01
-    _count: int = 0
-
-    def __call__(self, obs: Observation) -> None:
-        self._count += 1
-        if obs.depth_m is None or (self._count - 1) % self.every:
-            return
-        p0, p1, r = capsules_in_base(obs.robot.q)
-        exclude = [(a, b, float(rad) + SELF_MARGIN_M) for a, b, rad in zip(p0, p1, r, strict=True)]
-        T_base_cam = np.linalg.inv(obs.T_world_base) @ obs.ext_view.T_world_cam
-        self.gate.set_environment(
-            Environment.from_depth(obs.depth_m, obs.ext_view.K, T_base_cam, exclude, self.voxel)
-        )
 
 
 def camera_offset(

@@ -11,6 +11,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -78,3 +79,13 @@ class GeometricSegmenter:
         loose = capsule_depth(view, capsules, self.margin)
         agree = (depth_m > 0) & np.isfinite(loose) & (np.abs(depth_m - loose) < self.depth_tol)
         return tight | agree
+
+
+def dilate(mask: Mask, px: int) -> Mask:
+    """``mask`` grown by ``px`` pixels in every direction (a disc of that radius); px 0: as is."""
+    if px < 0:
+        raise ValueError(f"px must be >= 0, got {px}")
+    if px == 0:
+        return mask.copy()
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * px + 1, 2 * px + 1))
+    return np.asarray(cv2.dilate(mask.astype(np.uint8), disc) > 0)

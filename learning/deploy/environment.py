@@ -1,0 +1,220 @@
+"""The deployment gate's environment: the depth cloud minus what the camera sees of the robot.
+
+An earlier version dropped every point within the robot's capsules + 3 cm at the measured q: an
+arm approaching a table or a box by less than that per cloud rebuild cut the obstacle out with
+its own body and never saw it (issue 14). Now, per depth frame of the fixed external camera:
+
+- **The robot is removed by its image.** A pixel shows the robot when it lies in the robot's
+  rendered image at the measured q (``learning.processing.masks.robot_mask``, fingers at their
+  measured opening) with its point within ``SELF_MARGIN_M`` of the robot's surface (depth noise),
+  or in a band of ``SELF_DILATE_RAD`` around that image (calibration error, a frame a little older
+  than the joint reading) within ``SELF_BAND_M`` of it.
+- **What the robot hides is remembered.** Each pixel keeps the last depth it showed that was not
+  the robot, nor what lies between the fingers, nor a hole (:class:`SceneMemory`). Robot pixels
+  and holes take that memory unless its point lies inside the robot at the measured q: the table
+  or the box under a descending finger stays an obstacle even where only the finger is in view,
+  and however slowly the finger comes.
+- **Between the fingers is the gripper's.** Points in the region between the finger pads (from
+  ``GRASP_ZONE_TOP_M`` above the gripper body's bottom down to the fingertips) are what the
+  gripper is about to hold or holds; while it is closed on something, the held object is a
+  capsule from the finger roots to ``HELD_LENGTH_M`` below the TCP, ``HELD_MARGIN_M`` wider than
+  the grip. Both are dropped at the measured q, so the object and the fingers' contact with it are
+  no obstacles. Anything wider than the open fingers still meets the finger capsules (modelled
+  fully open) outside that region, so the cloud is queried with no grasp zone.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from core.environment import Environment, capsules_in_base
+from core.geometry import point_segment_distance
+from core.kinematics import joint_frames
+from core.robot import GRIPPER
+from core.safety import SafetyGate
+from hal.types import RobotState
+from learning.deploy.policy import Observation
+from learning.processing.camera import View, pixel_rays
+from learning.processing.masks import Mask, dilate, robot_mask
+
+FloatArray = NDArray[np.float64]
+Capsule = tuple[FloatArray, FloatArray, float]
+
+#: A pixel in the robot's image is the robot when its point lies within this of the robot's
+#: surface [m]: depth noise (the D435 model's 3 sigma at 1.1 m) and calibration error.
+SELF_MARGIN_M = 0.015
+#: A band of this angle [rad] around the robot's image (2 px at the D435's 615 px focal length)
+#: where calibration error can put the robot; there a point is the robot's within SELF_BAND_M.
+SELF_DILATE_RAD = 0.0033
+SELF_BAND_M = 0.005
+#: Pixels whose point lies within this of the robot's surface are not learned into the scene
+#: memory [m] (6 sigma of depth noise at 1.1 m, and calibration error).
+LEARN_MARGIN_M = 0.03
+#: The region between the finger pads reaches this far above the gripper body's bottom [m]:
+#: the top of an object the gripper closes around comes within depth noise of the body.
+GRASP_ZONE_TOP_M = 0.01
+#: The held object: a capsule between the finger pads, this much wider than the grip [m], from
+#: the finger roots to this far below the TCP along the approach axis [m] (plus its radius).
+HELD_MARGIN_M = 0.015
+HELD_LENGTH_M = 0.04
+#: Gripper readings (fraction of the stroke) between these mean closed on an object.
+GRIP_EMPTY, GRIP_OPEN = 0.02, 0.98
+#: Frames are processed at most this wide [px]: ``Environment.from_depth`` keeps one pixel in
+#: several anyway (one sample per half voxel), so full resolution only costs time.
+MAX_WIDTH_PX = 320
+
+
+def holds_object(state: RobotState) -> bool:
+    """Whether the fingers are closed on something: not commanded open (when the command is
+    known) and stopped between empty and fully open."""
+    commanded_open = state.gripper_command is not None and state.gripper_command >= 0.5
+    return not commanded_open and GRIP_EMPTY < state.gripper < GRIP_OPEN
+
+
+@dataclass(frozen=True)
+class GripperRegions:
+    """What belongs to the gripper at one configuration, in the base frame: T_base_tool0 (4x4),
+    the pad gap [m], and the held object's capsule (None: holds nothing)."""
+
+    T_base_tool0: FloatArray
+    opening_m: float
+    held: Capsule | None
+
+    @classmethod
+    def at(cls, state: RobotState) -> GripperRegions:
+        opening = float(np.clip(state.gripper, 0.0, 1.0)) * GRIPPER.stroke
+        T = joint_frames(state.q)[6]
+        held = None
+        if holds_object(state):
+            a = T @ np.array([0.0, 0.0, GRIPPER.body_length, 1.0])
+            b = T @ np.array([0.0, 0.0, GRIPPER.tcp_depth + HELD_LENGTH_M, 1.0])
+            held = (a[:3], b[:3], 0.5 * opening + HELD_MARGIN_M)
+        return cls(T, opening, held)
+
+    def contains(self, points: FloatArray) -> NDArray[np.bool_]:
+        """Which of ``points`` (M, 3) [m, base] lie between the finger pads or in the held
+        object."""
+        T = self.T_base_tool0
+        local = (points - T[:3, 3]) @ T[:3, :3]
+        top = GRIPPER.body_length - GRASP_ZONE_TOP_M
+        tips = GRIPPER.body_length + GRIPPER.finger_length
+        inside = ((np.abs(local[:, 0]) < 0.5 * self.opening_m)
+                  & (np.abs(local[:, 1]) < GRIPPER.body_radius)
+                  & (local[:, 2] > top) & (local[:, 2] < tips))  # fmt: skip
+        if self.held is not None:
+            a, b, r = self.held
+            inside |= point_segment_distance(points, a, b) < r
+        return inside
+
+
+def _points(depth_m: FloatArray, view: View, v: NDArray[np.intp], u: NDArray[np.intp],
+            T_base_cam: FloatArray) -> FloatArray:  # fmt: skip
+    """Base-frame points [m] of pixels (v, u) of ``depth_m`` [m] seen through ``view``."""
+    rays = pixel_rays(view.K, view.hw)[v, u]
+    cam = rays * (depth_m[v, u] / rays[:, 2])[:, None]
+    return np.asarray(cam @ T_base_cam[:3, :3].T + T_base_cam[:3, 3])
+
+
+def _surface_gap(points: FloatArray, capsules: list[Capsule]) -> FloatArray:
+    """Distance [m] of each point to the nearest capsule's surface (negative inside)."""
+    gap = np.full(len(points), np.inf)
+    for a, b, r in capsules:
+        gap = np.minimum(gap, point_segment_distance(points, a, b) - r)
+    return gap
+
+
+def robot_gap(depth_m: FloatArray, view: View, T_base_cam: FloatArray,
+              capsules: list[Capsule]) -> tuple[Mask, FloatArray]:  # fmt: skip
+    """Which pixels (H, W) of ``depth_m`` [m, 0 = no return] show the robot, whose capsules
+    (p0, p1, radius) [m, base] are given: in its image with their point within SELF_MARGIN_M of
+    its surface, or in the SELF_DILATE_RAD band around it within SELF_BAND_M; and each pixel's
+    distance [m] to the robot's surface, computed where the ray passes within LEARN_MARGIN_M
+    of the robot (+inf elsewhere and at holes)."""
+    if depth_m.shape != view.hw:
+        raise ValueError(f"depth image {depth_m.shape} does not match the camera's {view.hw}")
+    T_world_base = view.T_world_cam @ np.linalg.inv(T_base_cam)
+    R, t = T_world_base[:3, :3], T_world_base[:3, 3]
+    world = [(R @ a + t, R @ b + t, r) for a, b, r in capsules]
+    inside = robot_mask(view, world)
+    grow = math.ceil(SELF_DILATE_RAD * float(max(view.K[0, 0], view.K[1, 1])))
+    band = dilate(inside, grow) & ~inside
+    reach = robot_mask(view, [(a, b, r + LEARN_MARGIN_M) for a, b, r in world])
+    v, u = np.nonzero((reach | band) & (depth_m > 0.0))
+    gap = np.full(view.hw, np.inf)
+    gap[v, u] = _surface_gap(_points(depth_m, view, v, u, T_base_cam), capsules)
+    robot = (inside & (gap < SELF_MARGIN_M)) | (band & (gap < SELF_BAND_M))
+    return robot, gap
+
+
+@dataclass
+class SceneMemory:
+    """Per-pixel memory of the fixed camera's static scene (see the module docstring): depth
+    [m] per pixel, 0 where nothing was learned; forgotten when the camera's view changes."""
+
+    depth: FloatArray | None = None
+    _key: bytes = b""
+
+    def fuse(self, depth_m: FloatArray, view: View, T_base_cam: FloatArray,
+             capsules: list[Capsule], gripper: GripperRegions) -> FloatArray:  # fmt: skip
+        """The frame (H, W) [m] with the robot replaced by the remembered scene behind it (0
+        where none), holes filled from memory, and the gripper's regions dropped. Learns the
+        pixels farther than LEARN_MARGIN_M from the robot and outside the gripper's regions: a
+        robot point that depth noise or calibration error put outside the robot's image or
+        margin must not be remembered as an obstacle where the robot goes next."""
+        key = view.T_world_cam.tobytes() + view.K.tobytes() + bytes(str(view.hw), "ascii")
+        if self.depth is None or key != self._key:
+            self.depth, self._key = np.zeros(view.hw), key
+        memory = self.depth
+        robot, gap = robot_gap(depth_m, view, T_base_cam, capsules)
+        valid = depth_m > 0.0
+        v, u = np.nonzero(valid & ~robot)
+        ours = gripper.contains(_points(depth_m, view, v, u, T_base_cam))
+        out = np.where(robot, 0.0, depth_m)
+        out[v[ours], u[ours]] = 0.0
+        learn = ~ours & (gap[v, u] >= LEARN_MARGIN_M)
+        memory[v[learn], u[learn]] = depth_m[v[learn], u[learn]]
+        v, u = np.nonzero((robot | ~valid) & (memory > 0.0))
+        p = _points(memory, view, v, u, T_base_cam)
+        use = (_surface_gap(p, capsules) >= 0.0) & ~gripper.contains(p)
+        out[v[use], u[use]] = memory[v[use], u[use]]
+        return np.asarray(out)
+
+
+def deployment_environment(obs: Observation, memory: SceneMemory,
+                           voxel: float = 0.01) -> Environment:  # fmt: skip
+    """The obstacles of ``obs``'s depth frame in the robot base frame (module docstring),
+    queried with no grasp zone. memory: the camera's scene memory, updated."""
+    if obs.depth_m is None:
+        raise ValueError("the observation has no depth image")
+    depth = np.asarray(obs.depth_m, dtype=np.float64)
+    s = max(1, -(-depth.shape[1] // MAX_WIDTH_PX))
+    depth = depth[::s, ::s]
+    view = obs.ext_view.resized(depth.shape)
+    gripper = GripperRegions.at(obs.robot)
+    p0, p1, r = capsules_in_base(obs.robot.q, opening_m=gripper.opening_m)
+    capsules = [(a, b, float(rad)) for a, b, rad in zip(p0, p1, r, strict=True)]
+    T_base_cam = np.linalg.inv(obs.T_world_base) @ obs.ext_view.T_world_cam
+    fused = memory.fuse(depth, view, T_base_cam, capsules, gripper)
+    return Environment.from_depth(fused, view.K, T_base_cam, voxel=voxel, grasp_zone_radius=0.0)
+
+
+@dataclass
+class EnvironmentUpdater:
+    """Rebuilds the gate's environment (:func:`deployment_environment`) from the observation's
+    depth every ``every`` ticks; voxel: cloud voxel [m]; memory: the external camera's."""
+
+    gate: SafetyGate
+    every: int = 5
+    voxel: float = 0.01
+    memory: SceneMemory = field(default_factory=SceneMemory)
+    _count: int = 0
+
+    def __call__(self, obs: Observation) -> None:
+        self._count += 1
+        if obs.depth_m is None or (self._count - 1) % self.every:
+            return
+        self.gate.set_environment(deployment_environment(obs, self.memory, self.voxel))
