@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import time
 
 import numpy as np
@@ -9,7 +10,9 @@ import pytest
 
 from hal.config import config_from_dict
 from hal.errors import ConfigError, DeviceNotConnectedError, DeviceTimeoutError
+from hal.quest import protocol as p
 from hal.quest.config import QuestConfig
+from hal.quest.feedback import encode_feedback
 from hal.quest.link import QuestHeadsetLink
 from hal.quest.responder import Responder
 from hal.quest.simulator import HeadsetSimulator, SimulatorRefusedError, next_frame_ns
@@ -163,3 +166,27 @@ def test_link_serves_model_json_by_default() -> None:
         url = f"http://127.0.0.1:{link.server.port}/model.json"
         model = json.loads(urllib.request.urlopen(url).read())
     assert len(model["dh"]["d"]) == 6 and model["capsules"]
+
+
+def test_simulator_skips_a_server_frame_that_does_not_decode() -> None:
+    """Garbage and an unknown feedback state from the server cost that frame only: counted,
+    not handed to the source, and the frames after them still arrive."""
+    operator = ScriptedOperator()
+    sim = HeadsetSimulator("ws://127.0.0.1:1/ws", "any-token-1", operator, images=False)
+    good = encode_feedback(2, 0, 1, 5, Feedback(n_solutions=3, solution_index=2))
+    unknown_state = p.pack({**p.decode_server(good), "state": "dancing"})
+
+    class Frames:
+        def __aiter__(self) -> Frames:
+            self.frames = iter([b"\xc1", unknown_state, good])
+            return self
+
+        async def __anext__(self) -> bytes:
+            try:
+                return next(self.frames)
+            except StopIteration:
+                raise StopAsyncIteration from None
+
+    asyncio.run(sim._receive(Frames()))  # type: ignore[arg-type]
+    assert sim.stats.errors["bad_server_frame"] == 2
+    assert [(fb.solution_index, fb.n_solutions) for fb in operator.feedback] == [(2, 3)]
