@@ -134,6 +134,8 @@ def live_status(st: SessionStatus, *, camera_fps: float, robot_status: str,
         link=LinkHealth(st.link.rate_hz or 0.0, rtt, st.link.stale, st.link.connected),
         recording=rec is not None, recording_paused=rec is not None and rec.paused,
         elapsed_s=0.0 if rec is None else rec.elapsed_s, episodes_in_set=episodes_in_set,
+        achieved_rate_hz=None if rec is None else rec.achieved_rate_hz,
+        missed_steps=0 if rec is None else rec.missed_steps,
         task=task, base_yaw=0.0 if T_wb is None else yaw_of(T_wb),
         base_xyz=(0.0, 0.0, 0.0) if T_wb is None else (float(T_wb[0, 3]), float(T_wb[1, 3]),
                                                        float(T_wb[2, 3])),
@@ -149,31 +151,45 @@ def live_status(st: SessionStatus, *, camera_fps: float, robot_status: str,
 
 
 class SessionLive:
-    """LiveBackend over a LiveSession built from a HAL config (see the module docstring)."""
+    """LiveBackend over a LiveSession built from a HAL config (see the module docstring).
+
+    stepped: build the mock world stepped and read the MockHeadset directly (as ``armimic
+    record`` does) instead of real-time threads over the simulated link: ``start`` then starts
+    no thread and each ``tick`` advances the world one session step and reports its frame.
+    """
 
     #: Samples a jog key holds the grip: one press moves ~1 cm / ~1 degree at full stick.
     JOG_SAMPLES = 7
 
     def __init__(self, hal_config: HalConfig, data_dir: Path, status_hz: float = 15.0,
-                 clock: Callable[[], float] = time.time) -> None:  # fmt: skip
+                 clock: Callable[[], float] = time.time, *,
+                 stepped: bool = False) -> None:  # fmt: skip
         self.hal_config = hal_config
         self.data_dir = data_dir
         self.status_hz = status_hz
         self.clock = clock
+        self.stepped = stepped
         self.session: LiveSession | None = None
         self.simulated: SimulatedLink | None = None
         self.devices: Devices | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._on_status: StatusSink | None = None
         self._set_count = 0
         self._last_event_text = ""
         self._camera_rate = CameraRate()
 
     # ---- lifecycle -------------------------------------------------------------------------
     def start(self, on_status: StatusSink, on_event: EventSink) -> None:
+        """Build and connect the devices and the session, then (unless stepped) run the
+        session, the simulated operator and the status thread."""
         devices = session_devices(self.hal_config)
         world = devices.world
-        if world is not None and isinstance(self.hal_config.headset, MockHeadsetConfig):
+        mock_operator = world is not None and isinstance(self.hal_config.headset,
+                                                         MockHeadsetConfig)  # fmt: skip
+        if self.stepped and world is None:
+            raise ValueError("SessionLive(stepped=True) needs the mock world (no HAL config)")
+        if mock_operator and not self.stepped:
             self.simulated = SimulatedLink(devices)
             devices = self.simulated.devices
         self.devices = devices
@@ -181,19 +197,33 @@ class SessionLive:
             if not dev.is_connected:
                 self._connect(dev, dev is devices.robot, on_event)
         task = world.task if world is not None else "pickplace"
-        operator = MOCK_OPERATOR if self.simulated is not None else ""  # its own takes (Y)
+        operator = MOCK_OPERATOR if mock_operator else ""  # its own takes (Y)
         config = live_config(task=task, operator=operator, data_dir=str(self.data_dir),
-                             realtime=True)  # fmt: skip
+                             realtime=not self.stepped)  # fmt: skip
         self.session = LiveSession(devices, config, store=EpisodeStore(self.data_dir))
         self._set_count = sum(r.collection_set == config.collection_set
                               for r in self.session.store.list(task=task))  # fmt: skip
         self.session.events.add_callback(lambda ev: self._on_session_event(ev, on_event))
+        self._on_status = on_status
+        if self.stepped:
+            return
         self.session.start()
         if self.simulated is not None:
             self.simulated.start()
         self._thread = threading.Thread(target=self._status_loop, args=(on_status, on_event),
                                         name="console-status", daemon=True)  # fmt: skip
         self._thread.start()
+
+    def tick(self) -> LiveStatus:
+        """Stepped mode: advance the world by one session step (``LiveSession.tick``), send the
+        frame to ``on_status`` and return it."""
+        if not self.stepped:
+            raise RuntimeError("SessionLive.tick drives a stepped session; this one runs itself")
+        self._session().tick()
+        frame = self.status()
+        assert self._on_status is not None  # set by start, before any session exists
+        self._on_status(frame)
+        return frame
 
     def _connect(self, dev: Device, optional: bool, on_event: EventSink) -> None:
         try:

@@ -29,7 +29,9 @@ class LinkHealth:
 
 @dataclass(frozen=True, slots=True)
 class LiveStatus:
-    """One frame of the live view: the session's latest feasibility result and device health."""
+    """One frame of the live view: the session's latest feasibility result and device health.
+    While recording: elapsed_s [s], achieved_rate_hz (grid samples per second of unpaused
+    recording, None before a second of it) and missed_steps (grid steps with no sample)."""
 
     state: str = "tracking"
     reason: str | None = None
@@ -45,6 +47,8 @@ class LiveStatus:
     recording: bool = False
     recording_paused: bool = False
     elapsed_s: float = 0.0
+    achieved_rate_hz: float | None = None
+    missed_steps: int = 0
     episodes_in_set: int = 0
     base_xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
     base_yaw: float = 0.0

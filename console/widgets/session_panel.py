@@ -1,4 +1,5 @@
-"""Recording state, link health, camera, robot and base calibration, one line each."""
+"""Recording state (and, while recording, its achieved rate and missed steps), link health,
+camera, robot and base calibration, one line each."""
 
 from __future__ import annotations
 
@@ -21,6 +22,13 @@ def recording_line(s: LiveStatus) -> Text:
     return line.append(f"   set: {s.episodes_in_set} episode(s)", style="")
 
 
+def rate_line(s: LiveStatus) -> Text:
+    """While recording: the achieved grid rate [Hz] and the grid steps missed (drops)."""
+    rate = "—" if s.achieved_rate_hz is None else f"{s.achieved_rate_hz:4.1f}"
+    line = Text(f"rate     {rate} Hz  ")
+    return line.append(f"{s.missed_steps} missed", style="bold yellow" if s.missed_steps else "")
+
+
 def link_line(s: LiveStatus) -> Text:
     link = s.link
     if not link.connected:
@@ -36,15 +44,15 @@ def base_line(s: LiveStatus) -> Text:
 
 
 class SessionPanel(StatusView):
-    """The session's health at a glance."""
+    """The session's health at a glance (the recording rate only while recording)."""
 
     DEFAULT_CSS = "SessionPanel { height: auto; }"
-
 
     def render(self) -> Group:
         s = self.status
         return Group(
             recording_line(s),
+            *([rate_line(s)] if s.recording else []),
             link_line(s),
             Text(f"camera   {s.camera_fps:4.1f} fps"),
             Text(f"robot    {s.robot_status}"),
