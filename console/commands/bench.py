@@ -51,7 +51,7 @@ def discover(bench_dir: Path = BENCH_DIR) -> dict[str, tuple[Path, str]]:
     return found
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(subparsers: argparse._SubParsersAction) -> None:
     scripts = discover()
     bench = subparsers.add_parser(
         "bench",

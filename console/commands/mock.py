@@ -11,7 +11,7 @@ from hal.mock.preview import write_preview
 from hal.mock.tasks import TASKS
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(subparsers: argparse._SubParsersAction) -> None:
     mock = subparsers.add_parser("mock", help="the simulated world (mock backends)")
     sub = mock.add_subparsers(dest="mock_command", metavar="MOCK_COMMAND", required=True)
 
@@ -55,9 +55,10 @@ def _replay_check(args: argparse.Namespace) -> int:
     report = replay_check(tasks, range(args.first_seed, args.first_seed + args.seeds))
     lines = [f"{'task':<10} {'seeds':>5} {'human ok':>9} {'robot ok':>9} {'rate':>6}"]
     for task, r in report.items():
-        lines.append(f"{task:<10} {r['seeds']:>5} {r['human_success']:>9} "
-                     f"{r['robot_success']:>9} {r['robot_rate']:>6.0%}")  # fmt: skip
-        if r["failed_seeds"]:
-            lines.append(f"  failed seeds: {r['failed_seeds']}")
-    console.cli.emit(args, report, "\n".join(lines) + "\n" + json.dumps(report))
-    return 0 if all(r["robot_rate"] >= 0.95 for r in report.values()) else 1
+        lines.append(f"{task:<10} {r.seeds:>5} {r.human_success:>9} "
+                     f"{r.robot_success:>9} {r.robot_rate:>6.0%}")  # fmt: skip
+        if r.failed_seeds:
+            lines.append(f"  failed seeds: {list(r.failed_seeds)}")
+    payload = {task: r.to_dict() for task, r in report.items()}
+    console.cli.emit(args, payload, "\n".join(lines) + "\n" + json.dumps(payload))
+    return 0 if all(r.robot_rate >= 0.95 for r in report.values()) else 1

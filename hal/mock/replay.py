@@ -16,6 +16,7 @@ would see it with the objects excluded), so skimming the table is caught as a co
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
@@ -203,22 +204,40 @@ def replay_human_episode(seed: int, task: str) -> HumanReplayResult:
                         ep.infeasible_events, stopped)  # fmt: skip
 
 
-def replay_check(tasks: Iterable[str], seeds: Iterable[int]) -> dict[str, dict[str, object]]:
+@dataclass(frozen=True)
+class ReplayCheck:
+    """One task's replay check over seeds: how many the human and the robot succeeded in."""
+
+    seeds: int
+    human_success: int
+    robot_success: int
+    realigns: int
+    infeasible_events: int
+    failed_seeds: tuple[int, ...]
+
+    @property
+    def robot_rate(self) -> float:
+        return self.robot_success / max(self.seeds, 1)
+
+    def to_dict(self) -> dict[str, object]:
+        return {**dataclasses.asdict(self), "robot_rate": self.robot_rate,
+                "failed_seeds": list(self.failed_seeds)}  # fmt: skip
+
+
+def replay_check(tasks: Iterable[str], seeds: Iterable[int]) -> dict[str, ReplayCheck]:
     """Replay every (task, seed); per task: counts, the robot success rate and failed seeds."""
     seed_list = list(seeds)
-    report: dict[str, dict[str, object]] = {}
+    report: dict[str, ReplayCheck] = {}
     for task in tasks:
         results = [replay_human_episode(s, task) for s in seed_list]
-        robot_ok = sum(r.robot_success for r in results)
-        report[task] = {
-            "seeds": len(results),
-            "human_success": sum(r.human_success for r in results),
-            "robot_success": robot_ok,
-            "robot_rate": robot_ok / max(len(results), 1),
-            "realigns": sum(r.realigns for r in results),
-            "infeasible_events": sum(r.infeasible_events for r in results),
-            "failed_seeds": [r.seed for r in results if not r.robot_success],
-        }
+        report[task] = ReplayCheck(
+            seeds=len(results),
+            human_success=sum(r.human_success for r in results),
+            robot_success=sum(r.robot_success for r in results),
+            realigns=sum(r.realigns for r in results),
+            infeasible_events=sum(r.infeasible_events for r in results),
+            failed_seeds=tuple(r.seed for r in results if not r.robot_success),
+        )
     return report
 
 
