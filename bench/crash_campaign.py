@@ -63,13 +63,16 @@ def _read_log(log: Path) -> list[tuple[str, int]]:
     return out
 
 
-def one_kill(k: int, data: Path, logs: Path, delay_s: float, start_timeout_s: float) -> Kill:
+def one_kill(k: int, data: Path, logs: Path, delay_s: float, start_timeout_s: float,
+             hal: str | None) -> Kill:  # fmt: skip
     log = logs / f"{k:04d}.log"
     env = {**os.environ, SUBMIT_LOG_ENV: str(log), "ARMIMIC_MIN_FREE_MB": "0",
            "PYTHONPATH": str(REPO)}  # fmt: skip
     cmd = [str(Path(sys.executable).with_name("armimic")), "record", "--realtime", "--no-ego",
-           "--seed", str(k), "--data-dir", str(data), "--json"]  # fmt: skip
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+           "--seed", str(k), "--data-dir", str(data), "--json",
+           *(["--hal", hal] if hal else [])]  # fmt: skip
+    with open(logs / f"{k:04d}.err", "wb") as err:  # the run's own messages, for a post-mortem
+        proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=err)
     deadline = time.monotonic() + start_timeout_s
     while proc.poll() is None and time.monotonic() < deadline and not _read_log(log):
         time.sleep(0.01)
@@ -133,7 +136,9 @@ def check_store(data: Path) -> tuple[Check, dict[str, list[int]]]:
                      for p in folder.glob("*.mcap") if str(p.relative_to(data)) not in indexed]
         leftovers = [str(p) for p in store.recordings.iterdir()
                      if p.suffix != ".mcap" and p.suffix != ".json"]  # fmt: skip
-    return Check(len(rows), len(report.recovered), len(report.discarded), stuck, unreadable,
+    # earlier kills are recovered by the next run's own store open: count by status instead
+    recovered = sum(r.status in ("recovered", "error") for r in rows)
+    return Check(len(rows), recovered, len(report.discarded), stuck, unreadable,
                  inconsistent, unindexed + leftovers,
                  [f"{p.path}: {p.reason}" for p in report.problems]), kept  # fmt: skip
 
@@ -148,21 +153,25 @@ def loss_s(kill: Kill, kept: list[int]) -> float:
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="armimic bench crash-campaign",
                                 description=__doc__.split("\n")[0])  # fmt: skip
-    p.add_argument("--kills", type=int, default=100, help="how many recordings to SIGKILL")
+    p.add_argument("--kills", type=int, default=100,
+                   help="how many recordings to SIGKILL (after their first sample)")
     p.add_argument("--max-delay", type=float, default=4.0,
                    help="kill at a uniform delay in [0, this] after the first sample [s]")
     p.add_argument("--at-start", type=float, default=0.1,
                    help="fraction of kills right at the first sample (delay 0)")
     p.add_argument("--hogs", type=int, default=1, help="busy-loop processes loading the CPUs")
     p.add_argument("--seed", type=int, default=0, help="random seed of the kill delays")
-    p.add_argument("--start-timeout", type=float, default=90.0,
+    p.add_argument("--start-timeout", type=float, default=20.0,
                    help="give up on a run whose first sample takes longer [s]")
+    p.add_argument("--hal", default=None, metavar="CONFIG",
+                   help="HAL TOML passed to armimic record (default: the mock world, 640x480)")
     p.add_argument("--data-dir", default=None, help="where to record (default: a temp folder)")
     p.add_argument("--json", action="store_true", help="print only the JSON line")
     args = p.parse_args(argv)
     if args.kills < 1 or args.max_delay < 0 or not 0 <= args.at_start <= 1:
         p.error("--kills must be >= 1, --max-delay >= 0, --at-start in [0, 1]")
     rng = random.Random(args.seed)
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # stop the hogs on the way out
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(args.data_dir or tmp)
         data, logs = root / "data", root / "submit-logs"
@@ -171,13 +180,17 @@ def main(argv: Sequence[str] | None = None) -> int:
                 for _ in range(args.hogs)]  # fmt: skip
         loads, t0 = [], time.monotonic()
         try:
-            kills = []
-            for k in range(args.kills):
+            kills: list[Kill] = []
+            k = 0
+            # runs whose recording never starts (the mock operator stalls under load) are not
+            # kills: go on until --kills kills, within twice as many runs
+            while sum(x.outcome == "killed" for x in kills) < args.kills and k < 2 * args.kills:
+                k += 1
                 delay = 0.0 if rng.random() < args.at_start else rng.uniform(0, args.max_delay)
-                kills.append(one_kill(k, data, logs, delay, args.start_timeout))
+                kills.append(one_kill(k, data, logs, delay, args.start_timeout, args.hal))
                 loads.append(os.getloadavg()[0])
                 if not args.json:
-                    print(f"kill {k + 1}/{args.kills}: {kills[-1].outcome} after "
+                    print(f"run {k}: {kills[-1].outcome} after "
                           f"{delay:.2f} s, {len(kills[-1].handed)} samples handed, "
                           f"load {loads[-1]:.1f}", file=sys.stderr, flush=True)
         finally:
@@ -199,7 +212,8 @@ def main(argv: Sequence[str] | None = None) -> int:
            "stuck_count": len(check.stuck), "unreadable_count": len(check.unreadable),
            "load_average": {"min": min(loads), "median": float(np.median(loads)),
                             "max": max(loads)},
-           "cpus": os.cpu_count(), "hogs": args.hogs, "wall_s": wall_s}  # fmt: skip
+           "cpus": os.cpu_count(), "hogs": args.hogs, "hal": args.hal,
+           "wall_s": wall_s}  # fmt: skip
     if not args.json:
         print(f"{'kills':>6} {'median s':>9} {'p90 s':>7} {'max s':>7} {'stuck':>6} "
               f"{'unread':>7} {'incons':>7} {'unindexed':>9} {'load':>5}")

@@ -26,10 +26,10 @@ import os
 import shutil
 import sqlite3
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from sessions import crashpoints, paths
 from sessions.episode import LABELS, MODALITIES, Calibration, EpisodeMeta, Summary, check_choice
@@ -52,6 +52,8 @@ _COLUMNS = """
     status TEXT NOT NULL, error TEXT, trashed INTEGER NOT NULL DEFAULT 0, seed INTEGER
 """
 STATUSES = ("recording", "ok", "recovered", "error", "missing")
+SIDECAR_TMP = ".json.tmp"
+_T = TypeVar("_T")
 RESERVE_BYTES = 256 * 2**10  # room for the index row and footer once the disk is full [bytes]
 
 
@@ -326,9 +328,9 @@ class EpisodeStore:
         files: dict[str, tuple[Path, bool]] = {}
         for folder, trashed in ((self.recordings, False), (self.trash, True)):
             for path in sorted(folder.iterdir()):
-                if path.name.endswith(RECOVERING) or (path.name.endswith(STARTING)
-                                                      and not is_locked(path)):  # fmt: skip
-                    path.unlink(missing_ok=True)  # a recovery or a start that died half-way
+                if path.name.endswith((RECOVERING, SIDECAR_TMP)) or (
+                        path.name.endswith(STARTING) and not is_locked(path)):  # fmt: skip
+                    path.unlink(missing_ok=True)  # a recovery, edit or start that died half-way
                 elif path.suffix == SUFFIX and path.is_file():
                     files[path.stem] = (path, trashed)
                 elif path.suffix != ".json" and not path.name.endswith((TRUNCATED, STARTING)):
@@ -448,21 +450,29 @@ class EpisodeStore:
                    f"VALUES ({', '.join('?' * len(cols))})", tuple(cols.values()))  # fmt: skip
 
     def _exec(self, sql: str, args: Sequence[object] = ()) -> sqlite3.Cursor:
-        """Run one write; on a full disk give up the reserve and try once more, else raise
-        DiskFullError naming the index."""
+        """Run one write to the index (see ``_with_room``)."""
         with self._lock:
+            return self._with_room(paths.index_path(self.root),
+                                   lambda: self._db.execute(sql, args))  # fmt: skip
+
+    def _with_room(self, target: Path, write: Callable[[], _T]) -> _T:
+        """Run ``write``; on a full disk give up the reserve and try once more, else raise
+        DiskFullError naming ``target``."""
+        for attempt in range(2):
             try:
-                return self._db.execute(sql, args)
-            except sqlite3.OperationalError as exc:
-                if exc.sqlite_errorcode != sqlite3.SQLITE_FULL:
+                return write()
+            except (OSError, sqlite3.OperationalError) as exc:
+                full = is_disk_full(exc) or (isinstance(exc, sqlite3.OperationalError)
+                                             and exc.sqlite_errorcode == sqlite3.SQLITE_FULL)
+                if not full:
                     raise
-                if self._reserve.exists():
+                if attempt == 0 and self._reserve.exists():
                     self._reserve.unlink()
-                    return self._db.execute(sql, args)
-                index = paths.index_path(self.root)
-                raise DiskFullError(index, 0, paths.free_bytes(self.root), detail=(
-                    f"cannot write the episode index {index}: {exc} "
-                    f"({paths.free_bytes(self.root) / 2**20:.1f} MB free)")) from exc  # fmt: skip
+                    continue
+                free = paths.free_bytes(self.root)
+                raise DiskFullError(target, 0, free, detail=(
+                    f"cannot write {target}: {exc} ({free / 2**20:.1f} MB free)")) from exc
+        raise AssertionError("unreachable")
 
     def _ensure_reserve(self) -> None:
         """Keep RESERVE_BYTES of real (not sparse) space aside while the disk has room."""
@@ -477,8 +487,17 @@ class EpisodeStore:
 
     def _write_sidecar(self, rec: EpisodeRecord) -> None:
         side = (self.root / rec.file).with_suffix(".json")
-        tmp = side.with_name(side.name + ".tmp")
-        tmp.write_text(json.dumps({"label": rec.label, "notes": rec.notes, "tags": rec.tags}))
+        tmp = side.with_name(side.name + SIDECAR_TMP)
+        text = json.dumps({"label": rec.label, "notes": rec.notes, "tags": rec.tags})
+
+        def write() -> None:
+            try:
+                tmp.write_text(text)
+            except OSError:
+                tmp.unlink(missing_ok=True)
+                raise
+
+        self._with_room(side, write)
         os.replace(tmp, side)
 
     def _resolve(self, episode_id: str) -> sqlite3.Row:

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from console.cli import add_common, emit
 from console.cli_common import resolve
+from sessions.errors import SessionsError
 from sessions.paths import data_dir, datasets_dir
 
 
@@ -20,6 +21,15 @@ def parse_hw(text: str) -> tuple[int, int]:
     return h, w
 
 
+def fail(args: argparse.Namespace, message: str) -> int:
+    """One clear error line (a JSON object under --json) and exit code 2."""
+    if args.json:
+        print(json.dumps({"error": message}))
+    else:
+        print(f"armimic process: error: {message}", file=sys.stderr)
+    return 2
+
+
 def run(args: argparse.Namespace) -> int:
     from learning.processing.build import build_dataset, select_episodes
     from sessions.store import EpisodeStore
@@ -27,7 +37,17 @@ def run(args: argparse.Namespace) -> int:
     root = data_dir(args.data_dir)
     out = resolve(args.out, datasets_dir(root))
     with EpisodeStore(root) as store:
-        records = select_episodes(store, args.episodes)
+        try:
+            selected = select_episodes(store, args.episodes)
+        except (SessionsError, ValueError) as exc:
+            return fail(args, f"--episodes {args.episodes!r}: {exc}")
+        # an episode killed before its first chunk reached the disk is recovered with 0 samples
+        records = [r for r in selected if r.frames > 0]
+        empty = [r.id for r in selected if r.frames == 0]
+        if empty:
+            note = {"skipped": empty, "reason": "no samples (recovered empty)"}
+            print(json.dumps(note) if args.json else f"note: skipping {len(empty)} episode(s) "
+                  f"without samples: {', '.join(empty)}", file=sys.stderr)  # fmt: skip
 
         def tick(k: int, n: int, eid: str) -> None:
             msg = {"processed": k, "total": n, "episode": eid}
@@ -52,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("process", help="mask, red-line and pair recorded episodes into a dataset")
     p.add_argument(
         "--episodes",
