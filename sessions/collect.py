@@ -123,6 +123,8 @@ def _one(devices: Devices, store: EpisodeStore, task: str, modality: str, seed: 
         raise RuntimeError(f"no episode was recorded within {limit_s:.0f} s "
                            "(did the operator press Y?)")  # fmt: skip
     record = session.finished[0]
+    if record.status == "error":  # saved and indexed; the real-time loop went on without it
+        raise RecordingError(record.error or f"episode {record.id}: the recorder failed")
     human = None
     if world is not None:  # the mock knows the demo's outcome: label it as an operator would
         human = bool(world.success())

@@ -395,7 +395,8 @@ class LiveSession:
             try:
                 self.poll(wait_s=period_s)
             except RecordingError as exc:
-                self._fail(str(exc), RecorderFailed)
+                if str(exc) not in self.errors[-1:]:  # the recorder's writer said so first
+                    self._fail(str(exc), RecorderFailed)
                 self.stop_recording(reason=f"recorder failed: {exc}")
             except (DeviceError, ValueError) as exc:
                 self._fail(str(exc), SessionFailed)
@@ -603,12 +604,18 @@ class LiveSession:
             rate = self._achieved_rate(capture)
             if self._missed_steps:
                 capture.recorder.count_drops(self._missed_steps)
-            record = capture.stop(t, reason)
-            self.finished.append(record)
-            self.events.publish(RecordingStopped(
-                t, record.id, record.status, record.frames, record.duration_s,
-                self._missed_steps, rate, record.error))  # fmt: skip
+            try:
+                record = capture.stop(t, reason)
+            finally:  # a full disk raises after the episode was saved and indexed: list it too
+                if capture.record is not None:
+                    self._finished(capture.record, t, rate)
             return record
+
+    def _finished(self, record: EpisodeRecord, t_ns: int, rate: float | None) -> None:
+        self.finished.append(record)
+        self.events.publish(RecordingStopped(
+            t_ns, record.id, record.status, record.frames, record.duration_s,
+            self._missed_steps, rate, record.error))  # fmt: skip
 
     def _device_names(self) -> dict[str, str]:
         d = self.devices

@@ -5,7 +5,10 @@ from __future__ import annotations
 
 import dataclasses
 import threading
+from collections.abc import Callable, Iterator
+from pathlib import Path
 from types import SimpleNamespace
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
@@ -34,6 +37,9 @@ from sessions.events import (
 from sessions.live import LiveConfig, LiveSession
 from sessions.mcapfile import iter_decoded
 from sessions.recorder import RecorderConfig
+
+if TYPE_CHECKING:
+    from hal.mock.world import MockWorld
 
 DT = 1_000_000_000 // 72  # headset period [ns]
 T_TRACK_BASE = np.eye(4)
@@ -399,3 +405,98 @@ def test_grid_steps_with_no_sample_are_counted_as_drops(tmp_path):
     rec = s.session.stop_recording()
     stopped = [e for e in s.drain() if isinstance(e, RecordingStopped)]
     assert rec is not None and rec.drops == stopped[0].missed_steps == st.missed_steps
+
+
+@pytest.fixture
+def tiny_disk(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Path]:
+    """A data folder on its own 2 MiB tmpfs (needs root), episodes allowed to start on it."""
+    import subprocess
+
+    mnt = tmp_path / "disk"
+    mnt.mkdir()
+    out = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(mnt)],
+                         capture_output=True, text=True)  # fmt: skip
+    if out.returncode != 0:
+        pytest.fail(f"cannot mount a 2 MiB tmpfs at {mnt} (needs root): {out.stderr.strip()}")
+    monkeypatch.setenv("ARMIMIC_MIN_FREE_MB", "0")
+    try:
+        yield mnt
+    finally:
+        subprocess.run(["umount", "-l", str(mnt)], check=False)
+
+
+def realtime_mock_devices(seed: int = 0) -> Devices:
+    from hal.config import HalConfig, MockHeadsetConfig
+    from sessions.builder import session_devices
+
+    hc = HalConfig(headset=MockHeadsetConfig(image_period_s=0), world={"seed": seed})
+    return session_devices(hc, realtime=True)
+
+
+def wait_world_s(world: MockWorld, seconds: float,
+                 until: Callable[[], bool] = lambda: False) -> None:  # fmt: skip
+    """Wait ``seconds`` of the real-time mock world's clock, or until ``until()``."""
+    deadline = world.t_ns + int(seconds * 1e9)
+    while world.t_ns < deadline and not until():
+        threading.Event().wait(0.02)
+
+
+def test_a_full_disk_stops_the_recording_not_the_real_time_loop(tiny_disk: Path) -> None:
+    """The recorder's writer hits ENOSPC: one RecorderFailed says what was kept, the episode's
+    row is ``error`` (and it is listed as stopped), and the loop goes on answering samples."""
+    from hal.mock.headset import MockHeadset
+    from sessions.builder import live_config
+    from sessions.events import RecorderFailed
+
+    dev = realtime_mock_devices()
+    headset, world = dev.headset, dev.world
+    assert isinstance(headset, MockHeadset) and world is not None
+    for d in dev.present():
+        d.connect()
+    session = LiveSession(dev, live_config(task="pickplace", data_dir=str(tiny_disk),
+                                           realtime=True))  # fmt: skip
+    events = session.events.subscribe()
+    world.start()
+    try:
+        session.start()
+        episode = session.start_recording().id
+        wait_world_s(world, 60.0, until=lambda: session.status().error is not None)
+        failed_at, t_failed = headset.feedback_count, session.status().t_ns
+        wait_world_s(world, 1.0)  # the loop keeps going after the failure
+        st = session.status()
+        assert st.running and st.recording is None and st.state != "stale"
+        assert headset.feedback_count >= failed_at + 5 and st.t_ns > t_failed
+    finally:
+        session.stop()
+        world.stop()
+    seen: list[SessionEvent] = []
+    while not events.empty():
+        seen.append(events.get())
+    failures = [e for e in seen if isinstance(e, RecorderFailed)]
+    assert len(failures) == 1, failures
+    message = failures[0].message
+    assert message.startswith("disk full: recording ")
+    assert "samples written before are kept" in message
+    assert session.errors == [message] and st.error == message
+    row = session.store.get(episode)
+    assert row.status == "error" and row.error.startswith(message)
+    stopped = [e for e in seen if isinstance(e, RecordingStopped)]
+    assert [(e.episode_id, e.status) for e in stopped] == [(episode, "error")]
+    assert [r.id for r in session.finished] == [episode]
+
+
+def test_armimic_record_realtime_returns_with_the_disk_full_message(tiny_disk: Path) -> None:
+    """``armimic record --realtime`` ends its wait when the recorder fails (it used to wait out
+    max_episode_s + 30 s): a one-hour limit here would hang the test if it did not."""
+    from sessions.collect import record_episodes
+    from sessions.errors import RecordingError
+
+    with pytest.raises(RecordingError, match=r"^disk full: recording .* samples written before "
+                                              r"are kept"):  # fmt: skip
+        record_episodes("pickplace", 1, realtime=True, data_dir=str(tiny_disk), images=False,
+                        max_episode_s=3600.0)  # fmt: skip
+    from sessions.store import EpisodeStore
+
+    with EpisodeStore(tiny_disk) as store:
+        (row,) = store.list()
+    assert row.status == "error" and row.error.startswith("disk full")
