@@ -97,10 +97,12 @@ SUBMIT_LOG_ENV = "ARMIMIC_RECORDER_SUBMIT_LOG"
 
 @dataclass(frozen=True)
 class RecorderConfig:
-    """max_pending: samples queued before new ones are dropped; chunk_seconds: the most recording
-    a crash may lose [s]; jpeg_quality: external colour JPEG quality (0-100); block_when_full:
-    wait for room instead of dropping — only for simulated time (a mock world stepped as fast as
-    possible), where no real-time loop can be stalled; min_free_mb: free space an episode needs
+    """max_pending: samples queued before new ones are dropped; chunk_seconds: a chunk reaches the
+    disk once it spans this much recording time or its oldest message is this old [s] (a crash
+    loses at most that plus the samples still queued); jpeg_quality: external colour JPEG
+    quality (0-100); block_when_full: wait for room instead of dropping — only for simulated
+    time (a mock world stepped as fast as possible), where no real-time loop can be stalled;
+    min_free_mb: free space an episode needs
     on the recordings' filesystem to start [MiB] (default $ARMIMIC_MIN_FREE_MB, else 500)."""
 
     max_pending: int = 16
