@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import pytest
+from rich.text import Text
 from textual.widgets import RichLog
 
 from console.app import ArmimicApp
@@ -12,6 +14,7 @@ from console.models import LinkHealth, LiveEvent, LiveStatus
 from console.screens.live import LiveScreen
 from console.services import EventSink, Services, StatusSink
 from console.widgets.feasibility import FeasibilityIndicator
+from console.widgets.session_panel import SessionPanel
 
 pytestmark = pytest.mark.tui
 
@@ -203,3 +206,38 @@ async def test_the_mock_world_base_beats_a_stored_one(data_dir: Path) -> None:
                                        atol=1e-9)  # fmt: skip
     finally:
         services.close()
+
+
+def panel_lines(panel: SessionPanel) -> list[str]:
+    return [line.plain for line in panel.render().renderables if isinstance(line, Text)]
+
+
+async def test_a_recorder_failure_is_an_error_notification_and_the_panel_shows_the_rate(
+    tmp_path: Path,
+) -> None:
+    """What SessionLive makes of a RecorderFailed reaches the operator as an error toast; while
+    recording, the Session panel shows the achieved grid rate and the missed steps."""
+    from console.live_backend import describe_event
+    from sessions.events import RecorderFailed
+
+    recording = dataclasses.replace(INFEASIBLE, recording=True, elapsed_s=12.0,
+                                    achieved_rate_hz=9.4, missed_steps=3)  # fmt: skip
+    live = ScriptedLive([recording])
+    app = make_app(tmp_path, live)
+    message = "disk full: recording ep.mcap stopped; its 40 samples written before are kept"
+    async with app.run_test(size=(80, 24)) as pilot:
+        await app.workers.wait_for_complete()
+        await pilot.pause()
+        panel = app.screen.query_one(SessionPanel)
+        assert "rate      9.4 Hz  3 missed" in panel_lines(panel)
+        assert live.sinks is not None
+        text, severity = describe_event(RecorderFailed(0, message))
+        live.sinks[1](LiveEvent(FIXED_T, text, severity))
+        await pilot.pause()
+        toasts = [(n.message, n.severity) for n in app._notifications]
+        assert (f"recorder error: {message}", "error") in toasts
+        log = "".join(strip.text for strip in app.screen.query_one(RichLog).lines)
+        assert message.replace(" ", "") in log.replace(" ", "")  # the log wraps it
+        live.sinks[0](dataclasses.replace(recording, recording=False))
+        await pilot.pause()
+        assert not any("missed" in ln for ln in panel_lines(panel))
