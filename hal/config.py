@@ -57,7 +57,7 @@ __all__ = [
     "load_hal_config",
 ]
 
-DeviceConfig = HeadsetConfig | CameraConfig | RobotConfig
+AnyDeviceConfig = HeadsetConfig | CameraConfig | RobotConfig
 KindRegistry = (ConfigRegistry[HeadsetConfig] | ConfigRegistry[CameraConfig]
                 | ConfigRegistry[RobotConfig])  # fmt: skip
 
@@ -77,8 +77,8 @@ def config_from_dict(kind: Literal["camera"], data: dict[str, object],
 def config_from_dict(kind: Literal["robot"], data: dict[str, object],
                      where: str = "") -> RobotConfig: ...  # fmt: skip
 @overload
-def config_from_dict(kind: str, data: dict[str, object], where: str = "") -> DeviceConfig: ...
-def config_from_dict(kind: str, data: dict[str, object], where: str = "") -> DeviceConfig:
+def config_from_dict(kind: str, data: dict[str, object], where: str = "") -> AnyDeviceConfig: ...
+def config_from_dict(kind: str, data: dict[str, object], where: str = "") -> AnyDeviceConfig:
     """The config dataclass of one backend from a ``[hal.<kind>]`` table (``type`` absent:
     mock). Errors name ``where`` (default ``[hal.<kind>]``) and the field, and list the valid
     kinds, types or fields."""

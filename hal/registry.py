@@ -24,48 +24,33 @@ import dataclasses
 from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING, Generic, Protocol, TypeVar
 
+from hal.base import HeadsetLink, RgbdCamera, RobotArm
 from hal.errors import ConfigError
 
 if TYPE_CHECKING:
-    from hal.base import HeadsetLink, RgbdCamera, RobotArm
     from hal.mock.world import MockWorld
 
 #: The device kinds a HAL config selects a backend for, in ``[hal.<kind>]`` sections.
 KINDS = ("headset", "camera", "robot")
 
 
-class HeadsetConfig(Protocol):
-    """A headset backend's config: its registered ``type`` and how to build the device."""
+D_co = TypeVar("D_co", covariant=True)
+
+
+class DeviceConfig(Protocol[D_co]):
+    """A backend's config: its registered ``type`` and how to build its device."""
 
     @property
     def type(self) -> str: ...
 
-    def build(self, world: MockWorld | None) -> HeadsetLink:
+    def build(self, world: MockWorld | None) -> D_co:
         """The device, not connected. world: the shared mock world (mock backends use it)."""
         ...
 
 
-class CameraConfig(Protocol):
-    """A camera backend's config: its registered ``type`` and how to build the device."""
-
-    @property
-    def type(self) -> str: ...
-
-    def build(self, world: MockWorld | None) -> RgbdCamera:
-        """The device, not connected. world: the shared mock world (mock backends use it)."""
-        ...
-
-
-class RobotConfig(Protocol):
-    """A robot backend's config: its registered ``type`` and how to build the device."""
-
-    @property
-    def type(self) -> str: ...
-
-    def build(self, world: MockWorld | None) -> RobotArm:
-        """The device, not connected. world: the shared mock world (mock backends use it)."""
-        ...
-
+HeadsetConfig = DeviceConfig[HeadsetLink]
+CameraConfig = DeviceConfig[RgbdCamera]
+RobotConfig = DeviceConfig[RobotArm]
 
 C = TypeVar("C", HeadsetConfig, CameraConfig, RobotConfig)
 
