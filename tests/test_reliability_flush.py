@@ -79,3 +79,23 @@ def test_sigkill_of_a_quiet_recorder_loses_nothing_it_accepted(tmp_path):
     with EpisodeStore(tmp_path) as store:
         (rec,) = store.list()
     assert rec.status == "recovered" and rec.frames == 4
+
+
+@pytest.mark.slow
+def test_the_crash_campaign_runs_and_finds_the_store_consistent(tmp_path):
+    """A two-kill run of bench/crash_campaign.py (``armimic bench crash-campaign``): every kill
+    recovered, nothing stuck or unreadable, the loss measured per kill."""
+    import json
+
+    hal = tmp_path / "small.toml"
+    hal.write_text("[hal.world]\nwidth = 160\nheight = 120\n")
+    out = subprocess.run([sys.executable, str(ROOT / "bench" / "crash_campaign.py"), "--kills",
+                          "2", "--hogs", "0", "--max-delay", "0.5", "--hal", str(hal),
+                          "--data-dir", str(tmp_path / "campaign"), "--json"],
+                         capture_output=True, text=True, timeout=600,
+                         env={**os.environ, "PYTHONPATH": str(ROOT)})  # fmt: skip
+    result = json.loads(out.stdout.splitlines()[-1])
+    assert result["kills"] >= 1 and result["rows"] >= result["kills"], result
+    assert result["stuck"] == result["unreadable"] == result["inconsistent"] == [], result
+    assert result["unindexed"] == result["episodes_missing"] == [], result
+    assert result["loss"]["max_s"] >= 0.0 and out.returncode == 0
