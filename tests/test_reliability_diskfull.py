@@ -10,6 +10,7 @@ test_sessions_recorder.py (``test_full_disk_stops_recording_with_clear_message..
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import shutil
 import subprocess
@@ -181,3 +182,11 @@ def test_armimic_record_stepped_ends_with_one_clear_line_on_a_full_disk(small_di
     rows = assert_consistent(small_disk)
     assert [r.status for r in rows] == (["error"] if free_mb == "0" else [])
     assert all(r.frames > 0 and r.error.startswith("disk full: recording") for r in rows)
+    for r in rows:  # make room again; then the same under --json: one JSON error
+        (small_disk / r.file).unlink()
+    subprocess.run(["mount", "-o", "remount,size=3m", str(small_disk)], check=True)
+    js = subprocess.run([sys.executable, "-m", "console.cli", "record", "--no-ego", "--json",
+                         "--data-dir", str(small_disk)],
+                        capture_output=True, text=True, env=env, timeout=600)  # fmt: skip
+    assert js.returncode == 2 and "Traceback" not in js.stderr, js.stderr
+    assert json.loads(js.stdout.splitlines()[-1])["error"].startswith(expect)

@@ -9,6 +9,7 @@ from console.cli import add_common, emit
 from console.cli_common import guarded
 from sessions.collect import CollectResult, record_episodes
 from sessions.episode import MODALITIES
+from sessions.errors import RecordingError
 
 
 @guarded
@@ -26,11 +27,17 @@ def cmd_record(args: argparse.Namespace) -> int:
                   f"{rec.status}, demo success {r.human_success}, {r.wall_s:.1f} s wall",
                   flush=True)  # fmt: skip
 
-    results = record_episodes(
-        args.task, args.episodes, hal_config=args.hal, realtime=args.realtime,
-        modality=args.modality, seed=args.seed, data_dir=args.data_dir, operator=args.operator,
-        images=not args.no_ego, progress=progress,
-    )  # fmt: skip
+    try:
+        results = record_episodes(
+            args.task, args.episodes, hal_config=args.hal, realtime=args.realtime,
+            modality=args.modality, seed=args.seed, data_dir=args.data_dir,
+            operator=args.operator, images=not args.no_ego, progress=progress,
+        )  # fmt: skip
+    except RecordingError as exc:  # a full disk: one JSON error under --json (else `guarded`)
+        if not args.json:
+            raise
+        print(json.dumps({"error": str(exc)}), flush=True)
+        return 2
     ok = sum(r.record.status == "ok" for r in results)
     emit(args, {"recorded": len(results), "ok": ok, "ids": [r.record.id for r in results]},
          f"recorded {len(results)} episode(s), {ok} ok")  # fmt: skip
