@@ -44,6 +44,13 @@ class CollisionCheck(Protocol):
     def in_collision(self, q: object) -> bool: ...
 
 
+class ClearanceCheck(Protocol):
+    """An obstacle model that gives per-link clearances [m] at q [rad] and whether one is below
+    ``margin`` [m] (``core.environment.Environment.query``)."""
+
+    def query(self, q: object, margin: float | None = 0.0) -> tuple[dict[str, float], bool]: ...
+
+
 Vec3 = tuple[float, float, float]
 _AXES = "xyz"
 
@@ -55,8 +62,10 @@ class SafetyConfig:
     q_min/q_max [rad]: joint limits (default the UR3e's), shrunk by ``limit_margin`` [rad];
     qd_max [rad/s] = UR3e limits x ``speed_scale``; dt: control period [s] (25 Hz);
     lag_ticks: how many control periods of motion at qd_max a command may lead the measured q
-    (the arm's tracking lag: one period of command plus the servo's time constant), so the step
-    bound is ``max_deviation`` = qd_max x dt x lag_ticks per joint [rad];
+    (the arm's tracking lag: one period of command plus the servo's time constant, 1.6 periods
+    for the mock arm at 25 Hz), so the step bound is ``max_deviation`` = qd_max x dt x lag_ticks
+    per joint [rad]: below two periods at the full speed limit, what the old fixed 0.25 rad let
+    through;
     table_z [m]: z of the table top; no checked capsule may reach below it. The default 0 is the
     base's mounting plane, the table top for an arm bolted to the table it works on (as in the
     mock world); None for no table plane (an arm on a pedestal that reaches below its mount);
@@ -68,7 +77,7 @@ class SafetyConfig:
     q_max: FloatArray = field(default_factory=lambda: Q_MAX.copy())
     limit_margin: float = np.deg2rad(2.0)
     speed_scale: float = 0.5
-    lag_ticks: float = 1.5
+    lag_ticks: float = 1.75
     dt: float = 1.0 / 25.0
     table_z: float | None = 0.0
     workspace_min: Vec3 | None = None
@@ -162,7 +171,7 @@ class SafetyGate:
         self,
         config: SafetyConfig | None = None,
         self_collision: CollisionCheck | None = None,
-        environment: CollisionCheck | None = None,
+        environment: ClearanceCheck | None = None,
         on_refusal: Callable[[SafetyDecision], None] | None = None,
     ) -> None:
         self.config = config or SafetyConfig()
@@ -172,7 +181,7 @@ class SafetyGate:
         self.refusals: list[SafetyDecision] = []
         self._last_cmd: FloatArray | None = None
 
-    def set_environment(self, environment: CollisionCheck | None) -> None:
+    def set_environment(self, environment: ClearanceCheck | None) -> None:
         """Replace the environment (rebuilt from each new depth frame)."""
         self.environment = environment
 
@@ -235,12 +244,16 @@ class SafetyGate:
             return self.refuse(q, *hard, t_ns)
         if self.self_collision is not None and self.self_collision.in_collision(q):
             return self.refuse(q, SafetyReason.SELF_COLLISION, "commanded q self-collides", t_ns)
-        if self.environment is not None and self.environment.in_collision(q):
-            return self.refuse(
-                q,
-                SafetyReason.ENVIRONMENT_COLLISION,
-                "commanded q collides with the depth cloud",
-                t_ns,
-            )
+        if self.environment is not None:
+            clearance, hit = self.environment.query(q, 0.0)
+            if hit:
+                link = min(clearance, key=clearance.__getitem__)
+                return self.refuse(
+                    q,
+                    SafetyReason.ENVIRONMENT_COLLISION,
+                    f"{link} {-1e3 * clearance[link]:.1f} mm into the depth cloud at the "
+                    f"commanded q",
+                    t_ns,
+                )
         self._last_cmd = q
         return SafetyDecision(True, q, t_ns=t_ns)

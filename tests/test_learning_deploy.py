@@ -67,6 +67,9 @@ def test_safety_gate_refuses_each_violation() -> None:
         def in_collision(self, q: object) -> bool:
             return True
 
+        def query(self, q: object, margin: float | None = 0.0) -> tuple[dict[str, float], bool]:
+            return {"forearm": 0.03, "finger_left": -0.004}, True
+
     dt = 0.04
     gate = SafetyGate(SafetyConfig(dt=dt))
     q = Q_HOME.copy()
@@ -84,7 +87,9 @@ def test_safety_gate_refuses_each_violation() -> None:
     assert far.check(q + 0.04, q).reason is SafetyReason.STEP_LIMIT  # base bound 0.031 rad
     assert SafetyGate(self_collision=Always()).check(q, q).reason is SafetyReason.SELF_COLLISION
     env = SafetyGate(environment=Always())
-    assert env.check(q, q).reason is SafetyReason.ENVIRONMENT_COLLISION
+    d = env.check(q, q)
+    assert d.reason is SafetyReason.ENVIRONMENT_COLLISION
+    assert d.detail.startswith("finger_left 4.0 mm into the depth cloud"), d.detail
     assert len(gate.refusals) == 3 and all(r.detail for r in gate.refusals)
 
 

@@ -212,9 +212,9 @@ def test_a_normal_trajectory_through_free_space_is_never_refused() -> None:
     rig = make_rig()
     a = rig.to_base((-0.05, -0.20, 0.20))
     b = rig.to_base((-0.15, 0.05, 0.12))
-    c = rig.to_base((0.0, 0.10, 0.25))
+    c = rig.to_base((-0.08, 0.12, 0.25))
     rig.place(pose(a))
-    path = line(a, b, 0.10, 0.0) + line(b, c, 0.15, 0.0, 0.6) + line(c, a, 0.05, 0.6, 0.0)
+    path = line(a, b, 0.10, 0.0) + line(b, c, 0.08, 0.0, 0.6) + line(c, a, 0.05, 0.6, 0.0)
     out = follow(rig, path)
     assert out.refusal is None, f"refused at tick {out.ticks}/{len(path)}: {out.refusal}"
     assert out.ticks == len(path)

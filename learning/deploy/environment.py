@@ -39,7 +39,7 @@ from core.safety import SafetyGate
 from hal.types import RobotState
 from learning.deploy.policy import Observation
 from learning.processing.camera import View, pixel_rays
-from learning.processing.masks import Mask, dilate, robot_mask
+from learning.processing.masks import capsule_depth, dilate, robot_mask
 
 FloatArray = NDArray[np.float64]
 Capsule = tuple[FloatArray, FloatArray, float]
@@ -95,6 +95,16 @@ class GripperRegions:
             held = (a[:3], b[:3], 0.5 * opening + HELD_MARGIN_M)
         return cls(T, opening, held)
 
+    @property
+    def bounds(self) -> Capsule:
+        """A capsule (p0, p1, radius) [m, base] holding every region of :meth:`contains`."""
+        T = self.T_base_tool0
+        a = T @ np.array([0.0, 0.0, GRIPPER.body_length - GRASP_ZONE_TOP_M, 1.0])
+        b = T @ np.array([0.0, 0.0, GRIPPER.tcp_depth + HELD_LENGTH_M, 1.0])
+        half = 0.5 * self.opening_m
+        r = max(float(np.hypot(half, GRIPPER.body_radius)), half + HELD_MARGIN_M)
+        return a[:3], b[:3], r
+
     def contains(self, points: FloatArray) -> NDArray[np.bool_]:
         """Which of ``points`` (M, 3) [m, base] lie between the finger pads or in the held
         object."""
@@ -127,29 +137,6 @@ def _surface_gap(points: FloatArray, capsules: list[Capsule]) -> FloatArray:
     return gap
 
 
-def robot_gap(depth_m: FloatArray, view: View, T_base_cam: FloatArray,
-              capsules: list[Capsule]) -> tuple[Mask, FloatArray]:  # fmt: skip
-    """Which pixels (H, W) of ``depth_m`` [m, 0 = no return] show the robot, whose capsules
-    (p0, p1, radius) [m, base] are given: in its image with their point within SELF_MARGIN_M of
-    its surface, or in the SELF_DILATE_RAD band around it within SELF_BAND_M; and each pixel's
-    distance [m] to the robot's surface, computed where the ray passes within LEARN_MARGIN_M
-    of the robot (+inf elsewhere and at holes)."""
-    if depth_m.shape != view.hw:
-        raise ValueError(f"depth image {depth_m.shape} does not match the camera's {view.hw}")
-    T_world_base = view.T_world_cam @ np.linalg.inv(T_base_cam)
-    R, t = T_world_base[:3, :3], T_world_base[:3, 3]
-    world = [(R @ a + t, R @ b + t, r) for a, b, r in capsules]
-    inside = robot_mask(view, world)
-    grow = math.ceil(SELF_DILATE_RAD * float(max(view.K[0, 0], view.K[1, 1])))
-    band = dilate(inside, grow) & ~inside
-    reach = robot_mask(view, [(a, b, r + LEARN_MARGIN_M) for a, b, r in world])
-    v, u = np.nonzero((reach | band) & (depth_m > 0.0))
-    gap = np.full(view.hw, np.inf)
-    gap[v, u] = _surface_gap(_points(depth_m, view, v, u, T_base_cam), capsules)
-    robot = (inside & (gap < SELF_MARGIN_M)) | (band & (gap < SELF_BAND_M))
-    return robot, gap
-
-
 @dataclass
 class SceneMemory:
     """Per-pixel memory of the fixed camera's static scene (see the module docstring): depth
@@ -160,28 +147,49 @@ class SceneMemory:
 
     def fuse(self, depth_m: FloatArray, view: View, T_base_cam: FloatArray,
              capsules: list[Capsule], gripper: GripperRegions) -> FloatArray:  # fmt: skip
-        """The frame (H, W) [m] with the robot replaced by the remembered scene behind it (0
-        where none), holes filled from memory, and the gripper's regions dropped. Learns the
-        pixels farther than LEARN_MARGIN_M from the robot and outside the gripper's regions: a
-        robot point that depth noise or calibration error put outside the robot's image or
-        margin must not be remembered as an obstacle where the robot goes next."""
+        """The frame (H, W) [m, 0 = no return] with the robot replaced by the remembered scene
+        behind it (0 where none), holes filled from memory, and the gripper's regions dropped.
+
+        The robot's pixels: in its image with their point within SELF_MARGIN_M of its surface
+        (capsules (p0, p1, radius) [m, base]), or in the SELF_DILATE_RAD band around it within
+        SELF_BAND_M. Learns the pixels farther than LEARN_MARGIN_M from the robot and outside
+        the gripper's regions: a robot point that depth noise or calibration error put outside
+        the robot's image or margin must not be remembered as an obstacle where it goes next."""
+        if depth_m.shape != view.hw:
+            raise ValueError(f"depth image {depth_m.shape} does not match the camera's {view.hw}")
         key = view.T_world_cam.tobytes() + view.K.tobytes() + bytes(str(view.hw), "ascii")
         if self.depth is None or key != self._key:
             self.depth, self._key = np.zeros(view.hw), key
         memory = self.depth
-        robot, gap = robot_gap(depth_m, view, T_base_cam, capsules)
+        T_world_base = view.T_world_cam @ np.linalg.inv(T_base_cam)
+        R, t = T_world_base[:3, :3], T_world_base[:3, 3]
+        rendered = capsule_depth(view, [(R @ a + t, R @ b + t, r) for a, b, r in capsules])
+        inside = np.isfinite(rendered)
+        f = float(max(view.K[0, 0], view.K[1, 1]))
+        band = dilate(inside, math.ceil(SELF_DILATE_RAD * f)) & ~inside
+        z_near = float(rendered[inside].min()) if inside.any() else np.inf
+        near = dilate(inside, math.ceil(f * LEARN_MARGIN_M / z_near)) if inside.any() else inside
+        a, b, r = gripper.bounds
+        near |= robot_mask(view, [(R @ a + t, R @ b + t, r)])
         valid = depth_m > 0.0
-        v, u = np.nonzero(valid & ~robot)
-        ours = gripper.contains(_points(depth_m, view, v, u, T_base_cam))
-        out = np.where(robot, 0.0, depth_m)
-        out[v[ours], u[ours]] = 0.0
-        learn = ~ours & (gap[v, u] >= LEARN_MARGIN_M)
+        far = valid & ~near
+        memory[far] = depth_m[far]
+        v, u = np.nonzero(near & valid)
+        p = _points(depth_m, view, v, u, T_base_cam)
+        gap = _surface_gap(p, capsules)
+        robot = np.where(inside[v, u], gap < SELF_MARGIN_M, band[v, u] & (gap < SELF_BAND_M))
+        drop = robot | gripper.contains(p)
+        learn = ~drop & (gap >= LEARN_MARGIN_M)
         memory[v[learn], u[learn]] = depth_m[v[learn], u[learn]]
-        v, u = np.nonzero((robot | ~valid) & (memory > 0.0))
+        out = depth_m.copy()
+        out[v[drop], u[drop]] = 0.0
+        hidden = np.zeros(view.hw, dtype=bool)
+        hidden[v[robot], u[robot]] = True
+        v, u = np.nonzero((hidden | ~valid) & (memory > 0.0))
         p = _points(memory, view, v, u, T_base_cam)
         use = (_surface_gap(p, capsules) >= 0.0) & ~gripper.contains(p)
         out[v[use], u[use]] = memory[v[use], u[use]]
-        return np.asarray(out)
+        return out
 
 
 def deployment_environment(obs: Observation, memory: SceneMemory,
