@@ -226,8 +226,8 @@ class Recorder:
             self.submitted += 1
             self._items.append(("sample", sample))
             self._cv.notify_all()
-        if self._submit_log is not None:
-            os.write(self._submit_log, f"{self.meta.id} {sample.t_ns}\n".encode())
+            if self._submit_log is not None:  # under the lock: stop() closes it
+                os.write(self._submit_log, f"{self.meta.id} {sample.t_ns}\n".encode())
         return True
 
     def count_drops(self, n: int) -> None:
@@ -267,9 +267,10 @@ class Recorder:
             self._closing = True
             self._cv.notify_all()
         self._thread.join()
-        if self._submit_log is not None:
-            os.close(self._submit_log)
-            self._submit_log = None
+        with self._cv:
+            if self._submit_log is not None:
+                os.close(self._submit_log)
+                self._submit_log = None
         assert self._summary is not None
         self._summary.end_reason = end_reason
         return self._summary
