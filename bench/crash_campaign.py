@@ -117,7 +117,7 @@ def check_store(data: Path) -> tuple[Check, dict[str, list[int]]]:
     stuck, unreadable, inconsistent = [], [], []
     with EpisodeStore(data) as store:
         report = store.last_scan
-        rows = store.list() + store.list(trashed=True)
+        rows = store.episodes() + store.episodes(trashed=True)
         for r in rows:
             path = store.file_path(r)
             if r.status == "recording" or not path.exists() or not has_footer(path):

@@ -202,7 +202,7 @@ class SessionLive:
                              realtime=not self.stepped)  # fmt: skip
         self.session = LiveSession(devices, config, store=EpisodeStore(self.data_dir))
         self._set_count = sum(r.collection_set == config.collection_set
-                              for r in self.session.store.list(task=task))  # fmt: skip
+                              for r in self.session.store.episodes(task=task))  # fmt: skip
         self.session.events.add_callback(lambda ev: self._on_session_event(ev, on_event))
         self._on_status = on_status
         if self.stepped:

@@ -274,7 +274,7 @@ def replay_set(store: Any, task: str | None = None, modality: str | None = None,
     from sessions.errors import EpisodeFileError
 
     results, skipped = [], []
-    for rec in store.list(task=task, modality=modality, label=label):
+    for rec in store.episodes(task=task, modality=modality, label=label):
         try:
             results.append(replay_file(store.file_path(rec), "mock"))
         except (ReplayError, EpisodeFileError) as exc:

@@ -19,7 +19,6 @@ the disk is full so the index can still record how the episode ended.
 
 from __future__ import annotations
 
-import builtins
 import difflib
 import json
 import os
@@ -27,7 +26,7 @@ import shutil
 import sqlite3
 import threading
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -44,13 +43,6 @@ from sessions.errors import (
 from sessions.mcapfile import STARTING, SUFFIX, has_footer, is_locked, read_header
 from sessions.recovery import RECOVERING, TRUNCATED, recover_file
 
-_COLUMNS = """
-    id TEXT PRIMARY KEY, task TEXT NOT NULL, modality TEXT NOT NULL, operator TEXT,
-    collection_set TEXT, start_wall_ns INTEGER, duration_s REAL, frames INTEGER,
-    pauses TEXT, infeasible_events INTEGER, drops INTEGER, label TEXT NOT NULL,
-    notes TEXT, tags TEXT, file TEXT NOT NULL, size INTEGER, calibration_hash TEXT,
-    status TEXT NOT NULL, error TEXT, trashed INTEGER NOT NULL DEFAULT 0, seed INTEGER
-"""
 STATUSES = ("recording", "ok", "recovered", "error", "missing")
 SIDECAR_TMP = ".json.tmp"
 _T = TypeVar("_T")
@@ -60,7 +52,9 @@ RESERVE_BYTES = 256 * 2**10  # room for the index row and footer once the disk i
 @dataclass
 class EpisodeRecord:
     """One index row. pauses: [(start_s, end_s, reason)] relative to the episode start [s];
-    file: path relative to the data folder; size [bytes]; start_wall_ns: Unix time [ns]."""
+    file: path relative to the data folder; size [bytes]; start_wall_ns: Unix time [ns].
+
+    The fields are the index table's columns (``_table_sql``, ``_to_row``, ``_from_row``)."""
 
     id: str
     task: str
@@ -68,24 +62,67 @@ class EpisodeRecord:
     operator: str
     collection_set: str
     start_wall_ns: int
-    duration_s: float
-    frames: int
-    pauses: list[tuple[float, float, str]]
-    infeasible_events: int
-    drops: int
-    label: str
-    notes: str
-    tags: list[str]
     file: str
-    size: int
     calibration_hash: str
     status: str
-    error: str
-    trashed: bool
     seed: int | None
+    duration_s: float = 0.0
+    frames: int = 0
+    pauses: list[tuple[float, float, str]] = field(default_factory=list)
+    infeasible_events: int = 0
+    drops: int = 0
+    label: str = "unlabelled"
+    notes: str = ""
+    tags: list[str] = field(default_factory=list)
+    size: int = 0
+    error: str = ""
+    trashed: bool = False
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+
+#: SQL column type by EpisodeRecord annotation (lists are stored as JSON text).
+_SQL_TYPES = {"str": "TEXT", "int": "INTEGER", "float": "REAL", "bool": "INTEGER",
+              "int | None": "INTEGER"}  # fmt: skip
+_NOT_NULL = {"task", "modality", "label", "file", "status", "trashed"}
+_EMPTY: dict[str, object] = {"str": "", "int": 0, "float": 0.0}
+_FIELDS = fields(EpisodeRecord)
+
+
+def _sql_type(annotation: str) -> str:
+    return "TEXT" if annotation.startswith("list") else _SQL_TYPES[annotation]
+
+
+def _table_sql() -> str:
+    """The episodes table: one column per EpisodeRecord field, ``id`` the key."""
+    cols = [f"{f.name} {_sql_type(str(f.type))}"
+            + (" PRIMARY KEY" if f.name == "id" else " NOT NULL" if f.name in _NOT_NULL else "")
+            for f in _FIELDS]  # fmt: skip
+    return f"CREATE TABLE IF NOT EXISTS episodes ({', '.join(cols)})"
+
+
+def _encode(value: object) -> object:
+    if isinstance(value, list):
+        return json.dumps(value)
+    return int(value) if isinstance(value, bool) else value
+
+
+def _to_row(rec: EpisodeRecord) -> dict[str, object]:
+    return {f.name: _encode(getattr(rec, f.name)) for f in _FIELDS}
+
+
+def _decode(annotation: str, value: object) -> Any:
+    if annotation.startswith("list"):
+        items = json.loads(str(value or "[]"))
+        return [tuple(x) for x in items] if annotation.startswith("list[tuple") else items
+    if annotation == "bool":
+        return bool(value)
+    return _EMPTY.get(annotation) if value is None else value
+
+
+def _from_row(r: sqlite3.Row) -> EpisodeRecord:
+    return EpisodeRecord(**{f.name: _decode(str(f.type), r[f.name]) for f in _FIELDS})
 
 
 @dataclass(frozen=True)
@@ -120,7 +157,7 @@ class EpisodeStore:
                                    check_same_thread=False, isolation_level=None)  # fmt: skip
         self._db.row_factory = sqlite3.Row
         self._db.execute("PRAGMA journal_mode=WAL")
-        self._db.execute(f"CREATE TABLE IF NOT EXISTS episodes ({_COLUMNS})")
+        self._db.execute(_table_sql())
         self._reserve = self.root / ".reserve"
         self._ensure_reserve()
         self.problems: list[FileProblem] = []
@@ -147,15 +184,12 @@ class EpisodeStore:
         path = self.path_for(meta.id)
         seed = meta.world.get("seed")
         self._ensure_reserve()
-        self._write_row({
-            "id": meta.id, "task": meta.task, "modality": meta.modality,
-            "operator": meta.operator, "collection_set": meta.collection_set,
-            "start_wall_ns": meta.start_wall_ns, "duration_s": 0.0, "frames": 0, "pauses": "[]",
-            "infeasible_events": 0, "drops": 0, "label": "unlabelled", "notes": "", "tags": "[]",
-            "file": self._rel(path), "size": 0, "calibration_hash": calibration.hash,
-            "status": "recording", "error": "", "trashed": 0,
-            "seed": int(seed) if seed is not None else None,
-        })  # fmt: skip
+        self._write_row(_to_row(EpisodeRecord(
+            id=meta.id, task=meta.task, modality=meta.modality, operator=meta.operator,
+            collection_set=meta.collection_set, start_wall_ns=meta.start_wall_ns,
+            file=self._rel(path), calibration_hash=calibration.hash, status="recording",
+            seed=int(seed) if seed is not None else None,
+        )))  # fmt: skip
         return path
 
     def finish(self, episode_id: str, summary: Summary) -> EpisodeRecord:
@@ -196,10 +230,12 @@ class EpisodeStore:
     def get(self, episode_id: str) -> EpisodeRecord:
         """The episode with this id, unique id prefix or else unique id suffix (trashed ones
         included)."""
-        return self._row_to_record(self._resolve(episode_id))
+        return _from_row(self._resolve(episode_id))
 
-    def list(self, task: str | None = None, modality: str | None = None,
-             label: str | None = None, trashed: bool = False) -> list[EpisodeRecord]:  # fmt: skip
+    def episodes(
+        self, task: str | None = None, modality: str | None = None, label: str | None = None,
+        trashed: bool = False,
+    ) -> list[EpisodeRecord]:
         """Episodes in start order; ``trashed=True`` lists the trash instead."""
         where: list[str] = ["trashed=?"]
         args: list[object] = [int(trashed)]
@@ -215,7 +251,7 @@ class EpisodeStore:
                 f"SELECT * FROM episodes WHERE {' AND '.join(where)} ORDER BY start_wall_ns, id",
                 args,
             ).fetchall()
-        return [self._row_to_record(r) for r in rows]
+        return [_from_row(r) for r in rows]
 
     def file_path(self, record: EpisodeRecord) -> Path:
         return self.root / record.file
@@ -276,10 +312,10 @@ class EpisodeStore:
         self._move(rec, self.trash, self.recordings)
         return self._set_location(rec, self.recordings, trashed=False)
 
-    def purge(self, episode_ids: Sequence[str] | None = None) -> builtins.list[str]:
+    def purge(self, episode_ids: Sequence[str] | None = None) -> list[str]:
         """Delete trashed episodes for good (all of them when ``episode_ids`` is None)."""
         if episode_ids is None:
-            recs = self.list(trashed=True)
+            recs = self.episodes(trashed=True)
         else:
             recs = [self.get(i) for i in episode_ids]
         not_trashed = [r.id for r in recs if not r.trashed]
@@ -527,19 +563,6 @@ class EpisodeStore:
         close = difflib.get_close_matches(episode_id, ids, n=3, cutoff=0.5)
         hint = f"; did you mean {', '.join(close)}?" if close else f" ({len(ids)} episodes indexed)"
         raise EpisodeNotFoundError(f"no episode with id {episode_id!r}{hint}")
-
-    @staticmethod
-    def _row_to_record(r: sqlite3.Row) -> EpisodeRecord:
-        return EpisodeRecord(
-            id=r["id"], task=r["task"], modality=r["modality"], operator=r["operator"] or "",
-            collection_set=r["collection_set"] or "", start_wall_ns=r["start_wall_ns"] or 0,
-            duration_s=r["duration_s"] or 0.0, frames=r["frames"] or 0,
-            pauses=[(float(a), float(b), str(c)) for a, b, c in json.loads(r["pauses"] or "[]")],
-            infeasible_events=r["infeasible_events"] or 0, drops=r["drops"] or 0,
-            label=r["label"], notes=r["notes"] or "", tags=json.loads(r["tags"] or "[]"),
-            file=r["file"], size=r["size"] or 0, calibration_hash=r["calibration_hash"] or "",
-            status=r["status"], error=r["error"] or "", trashed=bool(r["trashed"]), seed=r["seed"],
-        )  # fmt: skip
 
 
 def _starting(path: Path) -> Path:

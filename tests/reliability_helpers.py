@@ -35,7 +35,7 @@ def assert_consistent(root: Path) -> list[EpisodeRecord]:
     """Open the store once more and check it against the files; returns every row."""
     with EpisodeStore(root) as store:
         assert not store.problems, store.problems
-        rows = store.list() + store.list(trashed=True)
+        rows = store.episodes() + store.episodes(trashed=True)
         for r in rows:
             path = store.file_path(r)
             assert path.exists() and has_footer(path), f"{r.id}: {r.file} missing or unfinished"

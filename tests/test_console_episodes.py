@@ -276,7 +276,7 @@ def test_the_console_session_stores_who_took_each_episode(data_dir: Path) -> Non
         store = live.session.store
 
         def operators() -> list[str]:
-            return [r.operator for r in store.list() if r.status != "recording"]
+            return [r.operator for r in store.episodes() if r.status != "recording"]
 
         assert wait_until(lambda: MOCK_OPERATOR in operators(), attempts=12_000), operators()
         assert wait_until(lambda: not live.recording, attempts=6_000)
@@ -289,4 +289,4 @@ def test_the_console_session_stores_who_took_each_episode(data_dir: Path) -> Non
         live.close()
     with EpisodeStore(data_dir) as index:
         assert index.get(mine).operator == ""
-        assert all(r.operator == MOCK_OPERATOR for r in index.list() if r.id != mine)
+        assert all(r.operator == MOCK_OPERATOR for r in index.episodes() if r.id != mine)

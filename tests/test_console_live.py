@@ -172,7 +172,7 @@ async def test_mock_world_through_the_real_link_records_by_keyboard(data_dir: Pa
     finally:
         services.close()
     with EpisodeStore(data_dir) as store:
-        records = store.list()
+        records = store.episodes()
     assert records and all(r.status in ("ok", "recovered") for r in records)
     assert max(r.frames for r in records) > 0
 

@@ -82,7 +82,7 @@ def op_delete(root: Path) -> None:
 
 def op_restore(root: Path) -> None:
     with EpisodeStore(root) as store:
-        store.restore(store.list(trashed=True)[0].id)
+        store.restore(store.episodes(trashed=True)[0].id)
 
 
 def op_purge(root: Path) -> None:
@@ -96,7 +96,7 @@ def op_rebuild(root: Path) -> None:
 
 
 def _first(store: EpisodeStore) -> str:
-    return store.list()[0].id
+    return store.episodes()[0].id
 
 
 def setup_recover(root: Path) -> None:
@@ -127,7 +127,7 @@ EXPECTED_POINTS = {
 
 def rows_as_they_are(root: Path) -> dict[str, EpisodeRecord]:
     with EpisodeStore(root, recover=False) as store:
-        return {r.id: r for r in store.list() + store.list(trashed=True)}
+        return {r.id: r for r in store.episodes() + store.episodes(trashed=True)}
 
 
 def points_of(name: str, tmp_path: Path, hook: list[Callable[[str], None]]) -> list[str]:
@@ -265,7 +265,7 @@ def test_sigkill_between_creating_the_file_and_its_first_write_leaves_nothing_st
                            timeout=120)  # fmt: skip
     assert child.returncode == -signal.SIGKILL, child.stderr
     with EpisodeStore(tmp_path, recover=False) as store:
-        (row,) = store.list()
+        (row,) = store.episodes()
         assert row.status == "recording"
         assert not store.file_path(row).exists()  # the name appears only with the header
     with EpisodeStore(tmp_path) as store:

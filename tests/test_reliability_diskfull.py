@@ -139,7 +139,7 @@ def test_episode_does_not_start_below_the_minimum_free_space(small_disk):
             EpisodeCapture.open(store, task="pickplace", modality="robot",
                                 calibration=Calibration(), t0_ns=T0,
                                 config=RecorderConfig(min_free_mb=500))  # fmt: skip
-        assert store.list() == []
+        assert store.episodes() == []
     assert sorted(p.name for p in (small_disk / "recordings").iterdir()) == []
 
 

@@ -77,7 +77,7 @@ def test_sigkill_of_a_quiet_recorder_loses_nothing_it_accepted(tmp_path):
         os.kill(child.pid, signal.SIGKILL)
         child.wait()
     with EpisodeStore(tmp_path) as store:
-        (rec,) = store.list()
+        (rec,) = store.episodes()
     assert rec.status == "recovered" and rec.frames == 4
 
 

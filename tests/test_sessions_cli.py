@@ -35,7 +35,7 @@ def test_record_list_replay(tmp_path, capsys):
     files = sorted((data / "recordings").glob("*.mcap"))
     assert len(files) == 1
     with EpisodeStore(data) as store:
-        rows = store.list()
+        rows = store.episodes()
         ep = read_aligned(store.file_path(rows[0]))
     assert len(rows) == 1 and rows[0].seed == 2
     assert rows[0].status == "ok" and rows[0].frames > 20 and lines[0]["human_success"]

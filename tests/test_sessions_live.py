@@ -498,5 +498,5 @@ def test_armimic_record_realtime_returns_with_the_disk_full_message(tiny_disk: P
     from sessions.store import EpisodeStore
 
     with EpisodeStore(tiny_disk) as store:
-        (row,) = store.list()
+        (row,) = store.episodes()
     assert row.status == "error" and row.error.startswith("disk full")

@@ -24,7 +24,7 @@ def test_recorded_episode_is_indexed_with_its_file(store, tmp_path):
     assert rec.size == (tmp_path / rec.file).stat().st_size > 0
     assert len(rec.pauses) == 1 and rec.pauses[0][2] == "infeasible:speed_limit"
     assert rec.label == "unlabelled" and rec.seed == 0 and len(rec.calibration_hash) == 12
-    assert [r.id for r in store.list()] == [rec.id]
+    assert [r.id for r in store.episodes()] == [rec.id]
 
 
 def test_label_note_tag_survive_rebuild(store):
@@ -45,8 +45,8 @@ def test_label_note_tag_survive_rebuild(store):
 def test_delete_restore_purge(store, tmp_path):
     a, b = record_episode(store, n=2), record_episode(store, n=2)
     store.delete(a.id)
-    assert [r.id for r in store.list()] == [b.id]
-    assert [r.id for r in store.list(trashed=True)] == [a.id]
+    assert [r.id for r in store.episodes()] == [b.id]
+    assert [r.id for r in store.episodes(trashed=True)] == [a.id]
     assert (tmp_path / "trash" / f"{a.id}.mcap").exists()
     assert store.restore(a.id).file == f"recordings/{a.id}.mcap"
     store.delete(a.id)
@@ -72,7 +72,7 @@ def test_unknown_ids_and_labels_give_clear_errors(store):
     with pytest.raises(InvalidValueError, match="invalid tag"):
         store.tag(rec.id, add=("two words",))
     with pytest.raises(InvalidValueError, match="unknown modality"):
-        store.list(modality="dance")
+        store.episodes(modality="dance")
     with pytest.raises(InvalidValueError, match="not in the trash"):
         store.restore(rec.id)
 
@@ -102,7 +102,7 @@ def test_corrupt_and_foreign_files_reported_by_name_and_skipped(tmp_path):
         assert "garbage.mcap" in names and "bad magic" in names["garbage.mcap"]
         assert "notes.txt" in names
         assert "foreign.mcap" in names and "not an ARMimic episode" in names["foreign.mcap"]
-        assert [r.id for r in s.list()] == [good.id]
+        assert [r.id for r in s.episodes()] == [good.id]
         rebuilt = s.rebuild_index()
         assert rebuilt.added == [good.id] and len(rebuilt.problems) == 3
 

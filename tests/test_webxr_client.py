@@ -502,7 +502,7 @@ def test_y_starts_and_x_stops_an_episode_in_the_live_session(
     assert record.task == "pickplace" and record.modality == "robot"
     assert record.frames >= 2, record  # recorded at 10 Hz while Y..X
     assert (Path(session.root) / record.file).is_file()
-    assert [r.id for r in session.store.list()] == [record.id]
+    assert [r.id for r in session.store.episodes()] == [record.id]
 
 
 def test_feedback_moves_the_rendered_robot_and_colours_the_end_effector(

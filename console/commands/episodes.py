@@ -38,7 +38,7 @@ def show_text(r: EpisodeRecord) -> str:
 @guarded
 def cmd_list(args: argparse.Namespace) -> int:
     with open_store(args) as store:
-        rows = store.list(task=args.task, modality=args.modality, label=args.label,
+        rows = store.episodes(task=args.task, modality=args.modality, label=args.label,
                           trashed=args.trash)  # fmt: skip
         text = "\n".join(row_line(r) for r in rows) or "(no episodes)"
         emit(args, {"episodes": [r.to_dict() for r in rows],
@@ -71,7 +71,7 @@ def cmd_many(args: argparse.Namespace) -> int:
 @guarded
 def cmd_purge(args: argparse.Namespace) -> int:
     with open_store(args) as store:
-        targets = args.ids or [r.id for r in store.list(trashed=True)]
+        targets = args.ids or [r.id for r in store.episodes(trashed=True)]
         if not args.yes:
             print(f"armimic episodes purge: would delete {len(targets)} trashed episode(s) for "
                   "good; add --yes to do it", file=sys.stderr)  # fmt: skip

@@ -111,8 +111,8 @@ class EpisodesScreen(Screen[None]):
     def reload(self) -> None:
         try:
             store = self.services.store()
-            records = store.list(trashed=self.trash)
-            others = store.list(trashed=not self.trash)
+            records = store.episodes(trashed=self.trash)
+            others = store.episodes(trashed=not self.trash)
         except Exception as exc:
             self.post_message(self.Done(f"episode index: {exc}", "error", reload=False))
             return

@@ -30,12 +30,12 @@ def select_episodes(store: EpisodeStore, query: str | None) -> list[EpisodeRecor
             raise ValueError(
                 f"--episodes: unknown key(s) {bad}; valid keys: {', '.join(QUERY_KEYS)}"
             )
-        records = store.list(task=filters.get("task"), modality=filters.get("modality"),
+        records = store.episodes(task=filters.get("task"), modality=filters.get("modality"),
                              label=filters.get("label"))  # fmt: skip
     elif query:
         records = [store.get(part.strip()) for part in query.split(",") if part.strip()]
     else:
-        records = [r for r in store.list() if r.label != "failed"]
+        records = [r for r in store.episodes() if r.label != "failed"]
     return [r for r in records if r.status in COMPLETE]
 
 
