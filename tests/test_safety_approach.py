@@ -10,12 +10,14 @@ trajectory through free space must not be refused at all.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 import pytest
 
 from core.environment import capsules_in_base
+from core.geometry import point_segment_distance
 from core.ik import ik_solutions
 from core.robot import DEFAULT_TCP, GRIPPER, LINK_CAPSULES
 from core.safety import SafetyConfig, SafetyDecision, SafetyGate, SafetyReason
@@ -25,6 +27,7 @@ from hal.mock.scene import Clutter
 from hal.mock.world import MockWorld
 from hal.mock.world_config import WorldConfig
 from hal.types import RgbdFrame
+from learning.deploy.environment import SceneMemory, deployment_environment, holds_object
 from learning.deploy.policy import Observation
 from learning.deploy.session import EnvironmentUpdater, make_gate
 from learning.processing.views import view_from_intrinsics
@@ -50,6 +53,8 @@ class Rig:
     updater: EnvironmentUpdater
     tick: int = 0
     frame: RgbdFrame | None = None
+    #: The external camera's pose the deployment believes (None: the true one).
+    T_world_cam: np.ndarray | None = None
 
     def to_base(self, p_world: tuple[float, float, float]) -> np.ndarray:
         T = np.linalg.inv(self.world.T_world_base)
@@ -61,11 +66,12 @@ class Rig:
         state = self.robot.read_state()
         if self.tick % EVERY == 0 or self.frame is None:
             self.frame = self.camera.read_latest(1.0)
-            depth = self.frame.depth * self.frame.depth_scale
+            depth: np.ndarray | None = self.frame.depth * self.frame.depth_scale
         else:
             depth = None
         f = self.frame
-        view = view_from_intrinsics(f.intrinsics, self.world.T_world_cam)
+        T_world_cam = self.world.T_world_cam if self.T_world_cam is None else self.T_world_cam
+        view = view_from_intrinsics(f.intrinsics, T_world_cam)
         return Observation(state.t_ns, f.color, view, f.color, view, state,
                            self.world.T_world_base, DEFAULT_TCP, depth)  # fmt: skip
 
@@ -208,8 +214,23 @@ def test_grasping_and_carrying_the_block_is_not_refused() -> None:
     assert not state.protective_stop
 
 
-def test_a_normal_trajectory_through_free_space_is_never_refused() -> None:
+def miscalibrated(T_world_cam: np.ndarray, offset_m: float, yaw_deg: float) -> np.ndarray:
+    """The camera pose moved by ``offset_m`` along its x and y and turned ``yaw_deg`` about z."""
+    c, s = np.cos(np.deg2rad(yaw_deg)), np.sin(np.deg2rad(yaw_deg))
+    E = np.eye(4)
+    E[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+    E[:3, 3] = (offset_m, -offset_m, 0.0)
+    return np.asarray(T_world_cam @ E)
+
+
+@pytest.mark.parametrize("error", [(0.0, 0.0), (0.006, 0.5)], ids=["exact", "6mm-0.5deg"])
+def test_a_normal_trajectory_through_free_space_is_never_refused(
+    error: tuple[float, float],
+) -> None:
+    """Also with a camera calibration a few millimetres off: the robot's own points it then
+    leaves just outside the robot's image must not become obstacles."""
     rig = make_rig()
+    rig.T_world_cam = miscalibrated(rig.world.T_world_cam, *error)
     a = rig.to_base((-0.05, -0.20, 0.20))
     b = rig.to_base((-0.15, 0.05, 0.12))
     c = rig.to_base((-0.08, 0.12, 0.25))
@@ -218,3 +239,29 @@ def test_a_normal_trajectory_through_free_space_is_never_refused() -> None:
     out = follow(rig, path)
     assert out.refusal is None, f"refused at tick {out.ticks}/{len(path)}: {out.refusal}"
     assert out.ticks == len(path)
+
+
+def test_the_robot_leaves_the_cloud_and_the_table_just_below_its_fingers_stays() -> None:
+    """One frame, no memory: no point of the robot is left where it stands, and the table
+    8-20 mm under the fingertips is still there (the old cut dropped everything within 3 cm
+    of the robot's capsules)."""
+    rig = make_rig()
+    xy = rig.to_base((-0.10, -0.06, 0.0))
+    q = rig.place(pose(np.array([xy[0], xy[1], TIP_BELOW_TCP + 0.008])))
+    env = deployment_environment(rig.observe(), SceneMemory())
+    clearance, hit = env.query(q, 0.0)
+    assert not hit, clearance
+    p0, p1, r = capsules_in_base(q)
+    gap = np.min([point_segment_distance(env.points, p0[i], p1[i]) - r[i] for i in TOOL], axis=0)
+    below = env.points[(gap < 0.02) & (env.points[:, 2] < 0.005)]
+    assert len(below) >= 3, f"only {len(below)} table points within 2 cm of the fingers"
+
+
+def test_the_gripper_holds_an_object_only_when_closed_on_one() -> None:
+    state = make_rig().robot.read_state()
+
+    def at(opening: float, command: float | None) -> bool:
+        return holds_object(dataclasses.replace(state, gripper=opening, gripper_command=command))
+
+    assert at(0.53, 0.0) and at(0.53, None)
+    assert not at(1.0, 0.0) and not at(0.0, 0.0) and not at(0.53, 1.0)

@@ -18,7 +18,7 @@ from hal.mock.hand import HAND_SEGMENTS, hand_joints_world
 from hal.mock.objects import BOWL_WALL, ObjectKind, SimObject
 from hal.mock.render import F32, Box, Camera, Capsule, Cone, Frame, Plane, Primitive
 from hal.mock.scene import FLOOR_COLOR, FLOOR_Z, TABLE_CENTER, TABLE_COLOR, TABLE_HALF, Clutter
-from hal.types import FloatArray
+from hal.types import CameraIntrinsics, FloatArray
 
 if TYPE_CHECKING:
     from hal.mock.world import MockWorld
@@ -33,7 +33,7 @@ _ROBOT_COLORS = {"base": ROBOT_JOINT, "shoulder": ROBOT_JOINT, "wrist_1": ROBOT_
                  "wrist_2": ROBOT_JOINT, "wrist_3": ROBOT_JOINT, "gripper": GRIPPER_COLOR,
                  "finger_left": GRIPPER_COLOR, "finger_right": GRIPPER_COLOR}  # fmt: skip
 
-_static_cache: dict[tuple[int, bytes, int], Frame] = {}
+_static_cache: dict[tuple[CameraIntrinsics, bytes, int], tuple[list[Clutter], Frame]] = {}
 
 
 def static_primitives(clutter: list[Clutter]) -> list[Primitive]:
@@ -118,14 +118,17 @@ def snapshot(world: MockWorld, with_robot: bool = True) -> SceneSnapshot:
 
 
 def _static_layer(scene: SceneSnapshot, cam: Camera, T_world_cam: FloatArray) -> Frame:
-    key = (id(cam), T_world_cam.tobytes(), id(scene.clutter))
-    frame = _static_cache.get(key)
-    if frame is None:
-        if len(_static_cache) > 16:
-            _static_cache.clear()
-        frame = Frame(cam, T_world_cam)
-        frame.draw_all(static_primitives(scene.clutter))
-        _static_cache[key] = frame
+    # The entry keeps its clutter list alive and is checked by identity: an id alone is reused
+    # once a world's list is freed, and the next world was drawn with the old world's clutter.
+    key = (cam.intrinsics, T_world_cam.tobytes(), id(scene.clutter))
+    hit = _static_cache.get(key)
+    if hit is not None and hit[0] is scene.clutter:
+        return hit[1]
+    if len(_static_cache) > 16:
+        _static_cache.clear()
+    frame = Frame(cam, T_world_cam)
+    frame.draw_all(static_primitives(scene.clutter))
+    _static_cache[key] = (scene.clutter, frame)
     return frame
 
 

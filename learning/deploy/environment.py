@@ -45,12 +45,15 @@ FloatArray = NDArray[np.float64]
 Capsule = tuple[FloatArray, FloatArray, float]
 
 #: A pixel in the robot's image is the robot when its point lies within this of the robot's
-#: surface [m]: depth noise (the D435 model's 3 sigma at 1.1 m) and calibration error.
-SELF_MARGIN_M = 0.015
-#: A band of this angle [rad] around the robot's image (2 px at the D435's 615 px focal length)
-#: where calibration error can put the robot; there a point is the robot's within SELF_BAND_M.
-SELF_DILATE_RAD = 0.0033
-SELF_BAND_M = 0.005
+#: surface [m]: depth noise (the D435 model's sigma is 5 mm at 1.1 m) and calibration error.
+SELF_MARGIN_M = 0.02
+#: A band of this angle [rad] around the robot's image (6 px at the D435's 615 px focal length,
+#: 11 mm at 1.1 m) where calibration error can put the robot; there a point is the robot's within
+#: SELF_BAND_M. With both, a calibration 6 mm / 0.5 deg off gives no false refusal on the mock
+#: world (tests/test_safety_approach.py); what they hide of an obstacle near the robot comes
+#: back from the scene memory.
+SELF_DILATE_RAD = 0.01
+SELF_BAND_M = 0.02
 #: Pixels whose point lies within this of the robot's surface are not learned into the scene
 #: memory [m] (6 sigma of depth noise at 1.1 m, and calibration error).
 LEARN_MARGIN_M = 0.03
