@@ -32,6 +32,7 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
+from hal.jpeg import encode_jpeg
 from learning import features
 from learning.normalization import DatasetStats, Normalizer
 
@@ -91,14 +92,10 @@ def encode_jpegs(
     frames: NDArray[np.uint8], quality: int = 90
 ) -> tuple[NDArray[np.uint8], NDArray[np.int64]]:
     """(T, H, W, 3) RGB -> concatenated JPEG bytes and (T+1,) offsets."""
-    blobs = []
-    for f in frames:
-        ok, buf = cv2.imencode(
-            ".jpg", cv2.cvtColor(f, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, quality]
-        )
-        if not ok:
-            raise DatasetError("JPEG encoding failed")
-        blobs.append(buf.reshape(-1))
+    try:
+        blobs = [np.frombuffer(encode_jpeg(f, quality), np.uint8) for f in frames]
+    except ValueError as exc:
+        raise DatasetError(str(exc)) from exc
     offsets = np.cumsum([0, *(len(b) for b in blobs)]).astype(np.int64)
     return np.concatenate(blobs) if blobs else np.zeros(0, np.uint8), offsets
 

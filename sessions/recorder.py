@@ -26,9 +26,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-import cv2
 import numpy as np
 
+from hal.jpeg import encode_jpeg
 from hal.types import EgocentricImage, FloatArray, RgbdFrame
 from sessions import schema
 from sessions.episode import Calibration, EpisodeMeta, Summary, SummaryBuilder
@@ -127,12 +127,6 @@ class RecorderConfig:
 EventCallback = Callable[[str, dict[str, Any]], None]
 
 
-def encode_jpeg(rgb: np.ndarray, quality: int) -> bytes:
-    ok, buf = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR),
-                           [cv2.IMWRITE_JPEG_QUALITY, quality])  # fmt: skip
-    if not ok:
-        raise RecordingError(f"JPEG encoding failed for an image of shape {rgb.shape}")
-    return bytes(buf)
 
 
 class Recorder:
@@ -365,7 +359,10 @@ class Recorder:
                 self._write(topic, pose.t_ns, schema.frame_transform(pose.t_ns, parent, child,
                                                                      pose.T), grid)  # fmt: skip
         if s.ext is not None and self._fresh("ext", s.ext.t_ns, streams):
-            jpeg = encode_jpeg(s.ext.color, self.config.jpeg_quality)
+            try:
+                jpeg = encode_jpeg(s.ext.color, self.config.jpeg_quality)
+            except ValueError as exc:
+                raise RecordingError(str(exc)) from exc
             self._write(schema.EXT_COLOR, s.ext.t_ns,
                         schema.compressed_image(s.ext.t_ns, "cam_ext", jpeg), grid)
             self._write(schema.EXT_DEPTH, s.ext.t_ns,

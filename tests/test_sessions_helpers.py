@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hal.jpeg import encode_jpeg
 from hal.types import CameraIntrinsics, EgocentricImage, RgbdFrame
 from sessions.capture import EpisodeCapture
 from sessions.episode import Calibration
@@ -17,7 +18,6 @@ from sessions.recorder import (
     RecorderConfig,
     RecordSample,
     StampedPose,
-    encode_jpeg,
 )
 from sessions.store import EpisodeRecord, EpisodeStore
 

@@ -98,15 +98,6 @@ def _vignette(h: int, w: int) -> F32:
     return (1.0 - 0.12 * r2).astype(np.float32)
 
 
-def encode_jpeg(color_rgb: NDArray[np.uint8], quality: int = 80) -> bytes:
-    """JPEG bytes of an RGB image."""
-    ok, buf = cv2.imencode(".jpg", cv2.cvtColor(color_rgb, cv2.COLOR_RGB2BGR),
-                           [cv2.IMWRITE_JPEG_QUALITY, int(quality)])  # fmt: skip
-    if not ok:
-        raise RuntimeError("JPEG encoding failed")
-    return bytes(buf.tobytes())
-
-
 def colorize_depth(
     depth: NDArray[np.uint16], scale: float, max_m: float = 2.5
 ) -> NDArray[np.uint8]:

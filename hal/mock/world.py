@@ -44,7 +44,6 @@ from hal.mock.sensors import (
     HEAD_TO_OPTICAL,
     color_effects,
     egocentric_camera,
-    encode_jpeg,
     external_camera,
     realsense_depth,
 )
@@ -53,6 +52,7 @@ from hal.mock.world_config import WorldConfig
 
 __all__ = ["MockWorld", "WorldConfig"]
 from core.robot import GRIPPER
+from hal.jpeg import encode_jpeg
 from hal.types import EgocentricImage, FloatArray, HeadsetSample, RgbdFrame
 
 SUBSTEP_S = 0.004
