@@ -13,7 +13,8 @@ Measured:
 - stall: the longest time the Live screen's indicator stayed in one state other than TRACKING
   with the same words (infeasible for the same reason, awaiting realign, link stale,
   connecting; figures blanked), and the longest time between the starts of two takes;
-- replay: ``armimic replay --all`` of every take on the rebuilt mock world (success rate).
+- replay: ``armimic replay --all`` of every take on the rebuilt mock world (success rate);
+- rtt: the headset round trip the Session panel shows (p50/p90/max of the captures).
 
 Prints a table and one JSON line; exits 1 when no episode was taken, when a take does not
 replay at >= 90 %, or when the state line stalled for more than 30 s.
@@ -42,6 +43,8 @@ SESSION = "armimic-soak"
 #: The Live screen's state indicator (see console/widgets/feasibility.py).
 STATE_RE = re.compile(r"(TRACKING|INFEASIBLE|AWAITING REALIGN|LINK STALE|CONNECTING)[^│┃|]*")
 NUMBERS_RE = re.compile(r"\d+(\.\d+)?")
+#: The Session panel's link line: "headset    47 Hz  rtt 281 ms".
+RTT_RE = re.compile(r"rtt\s+(\d+)\s*ms")
 
 
 def _tmux(*args: str, check: bool = True) -> str:
@@ -86,6 +89,13 @@ def _longest_stuck(samples: list[tuple[float, str | None]]) -> float:
     return longest
 
 
+def _pct(values: list[float], q: float) -> float | None:
+    if not values:
+        return None
+    ordered = sorted(values)
+    return ordered[min(len(ordered) - 1, round(q / 100 * (len(ordered) - 1)))]
+
+
 def _longest_gap(times: list[float], start: float, end: float) -> float:
     edges = [start, *sorted(times), end]
     return max((b - a for a, b in itertools.pairwise(edges)), default=end - start)
@@ -106,6 +116,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     samples: list[tuple[float, str | None]] = []
     t0 = time.monotonic()
     load: list[float] = []
+    rtts: list[float] = []
     try:
         while time.monotonic() - t0 < args.minutes * 60:
             time.sleep(CAPTURE_PERIOD_S)
@@ -113,6 +124,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             if not screen:
                 raise RuntimeError("the tmux session is gone")
             samples.append((time.monotonic() - t0, _state_line(screen)))
+            rtts += [float(m) for m in RTT_RE.findall(screen)]
             load.append(os.getloadavg()[0])
             if not args.json and len(samples) % 30 == 0:
                 print(f"[{samples[-1][0] / 60:5.1f} min] {samples[-1][1]}", flush=True)
@@ -142,6 +154,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "longest_gap_between_takes_s": round(_longest_gap(starts, 0.0, starts[-1]), 1)
         if starts else None,
         "screens_without_state": sum(1 for _, s in samples if s is None),
+        "rtt_ms_p50": _pct(rtts, 50),
+        "rtt_ms_p90": _pct(rtts, 90),
+        "rtt_ms_max": max(rtts, default=None),
         "work_dir": str(work),
     }
     result["ok"] = bool(
