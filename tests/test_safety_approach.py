@@ -190,8 +190,19 @@ def line(a: np.ndarray, b: np.ndarray, speed: float, yaw: float,
     return [pose(a + (b - a) * s, yaw + (y1 - yaw) * s) for s in (np.arange(n) + 1.0) / n]
 
 
-def test_grasping_and_carrying_the_block_is_not_refused() -> None:
+def miscalibrated(T_world_cam: np.ndarray, offset_m: float, yaw_deg: float) -> np.ndarray:
+    """The camera pose moved by ``offset_m`` along its x and y and turned ``yaw_deg`` about z."""
+    c, s = np.cos(np.deg2rad(yaw_deg)), np.sin(np.deg2rad(yaw_deg))
+    E = np.eye(4)
+    E[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+    E[:3, 3] = (offset_m, -offset_m, 0.0)
+    return np.asarray(T_world_cam @ E)
+
+
+@pytest.mark.parametrize("error", [(0.0, 0.0), (0.006, 0.5)], ids=["exact", "6mm-0.5deg"])
+def test_grasping_and_carrying_the_block_is_not_refused(error: tuple[float, float]) -> None:
     rig = make_rig()
+    rig.T_world_cam = miscalibrated(rig.world.T_world_cam, *error)
     T_block = rig.world.object_pose("block")
     T_base_block = np.linalg.inv(rig.world.T_world_base) @ T_block
     yaw_base = float(np.arctan2(T_base_block[1, 0], T_base_block[0, 0]))
@@ -212,15 +223,6 @@ def test_grasping_and_carrying_the_block_is_not_refused() -> None:
     state = rig.robot.read_state()
     assert state.gripper_object == "block"  # it was really held all the way
     assert not state.protective_stop
-
-
-def miscalibrated(T_world_cam: np.ndarray, offset_m: float, yaw_deg: float) -> np.ndarray:
-    """The camera pose moved by ``offset_m`` along its x and y and turned ``yaw_deg`` about z."""
-    c, s = np.cos(np.deg2rad(yaw_deg)), np.sin(np.deg2rad(yaw_deg))
-    E = np.eye(4)
-    E[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
-    E[:3, 3] = (offset_m, -offset_m, 0.0)
-    return np.asarray(T_world_cam @ E)
 
 
 @pytest.mark.parametrize("error", [(0.0, 0.0), (0.006, 0.5)], ids=["exact", "6mm-0.5deg"])
