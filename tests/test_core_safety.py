@@ -84,3 +84,17 @@ def test_a_target_leading_a_stuck_arm_is_refused_within_two_ticks_of_motion(
     assert lead < 2 * c.qd_max[0] * DT <= 2 * QD_MAX[0] * DT
     assert np.allclose(c.max_deviation, c.qd_max * DT * c.lag_ticks)
     assert c.max_deviation[0] < 0.25
+
+
+def test_finger_capsules_follow_the_opening_they_are_given() -> None:
+    names = [c.name for c in LINK_CAPSULES]
+    left, right = names.index("finger_left"), names.index("finger_right")
+    full = capsules_in_base(Q_HOME)
+    for opening in (0.0, 0.045, GRIPPER.stroke):
+        p0, p1, r = capsules_in_base(Q_HOME, opening_m=opening)
+        pads = np.linalg.norm(p0[left] - p0[right]) - r[left] - r[right]
+        assert pads == pytest.approx(opening, abs=1e-9)
+        assert np.allclose(p0[:left], full[0][:left]) and np.allclose(p1[:left], full[1][:left])
+    assert np.allclose(capsules_in_base(Q_HOME, opening_m=GRIPPER.stroke)[0], full[0])
+    with pytest.raises(ValueError, match="opening_m"):
+        capsules_in_base(Q_HOME, opening_m=0.2)
