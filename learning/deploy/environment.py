@@ -9,8 +9,9 @@ its own body and never saw it (issue 14). Now, per depth frame of the fixed exte
   measured opening) with its point within ``SELF_MARGIN_M`` of the robot's surface (depth noise),
   or in a band of ``SELF_DILATE_RAD`` around that image (calibration error, a frame a little older
   than the joint reading) within ``SELF_BAND_M`` of it.
-- **What the robot hides is remembered.** Each pixel keeps the last depth it showed that was not
-  the robot, nor what lies between the fingers, nor a hole (:class:`SceneMemory`). Robot pixels
+- **What the robot hides is remembered.** Each pixel keeps the last depth it showed that was
+  farther than ``LEARN_MARGIN_M`` from the robot, not between the fingers and not a hole
+  (:class:`SceneMemory`). Robot pixels
   and holes take that memory unless its point lies inside the robot at the measured q: the table
   or the box under a descending finger stays an obstacle even where only the finger is in view,
   and however slowly the finger comes.
