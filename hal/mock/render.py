@@ -35,7 +35,7 @@ class Box:
 
 
 @dataclass(frozen=True, slots=True)
-class Capsule:
+class DrawnCapsule:
     """Segment p0-p1 [m] (world) swept by a sphere of ``radius``."""
 
     p0: FloatArray
@@ -73,7 +73,7 @@ class Plane:
     color: tuple[int, int, int]
 
 
-Primitive = Box | Capsule | Cone | Plane
+Primitive = Box | DrawnCapsule | Cone | Plane
 
 #: Capsules longer than this many radii are drawn as several shorter ones (their union is the
 #: same solid) so that each covers a tight pixel rectangle.
@@ -198,13 +198,13 @@ class Frame:
     def draw(self, prim: Primitive) -> None:
         if isinstance(prim, Box):
             self._box(prim)
-        elif isinstance(prim, Capsule):
+        elif isinstance(prim, DrawnCapsule):
             length = float(np.linalg.norm(prim.p1 - prim.p0))
             n = max(1, int(np.ceil(length / (CAPSULE_PIECE_RADII * prim.radius))))
             for i in range(n):
                 a = prim.p0 + (prim.p1 - prim.p0) * (i / n)
                 b = prim.p0 + (prim.p1 - prim.p0) * ((i + 1) / n)
-                self._capsule(Capsule(a, b, prim.radius, prim.color))
+                self._capsule(DrawnCapsule(a, b, prim.radius, prim.color))
         elif isinstance(prim, Plane):
             self._planes([prim])
         else:
@@ -273,7 +273,7 @@ class Frame:
         shade = AMBIENT + (1.0 - AMBIENT) * max(float(n @ self.light), 0.0)
         self.color[v0:v1, u0:u1][win] = np.asarray(color, dtype=np.float32) * shade
 
-    def _capsule(self, c: Capsule) -> None:
+    def _capsule(self, c: DrawnCapsule) -> None:
         a, b = self.to_cam(c.p0), self.to_cam(c.p1)
         r = c.radius
         rect = self.cam.rect(0.5 * (a + b), 0.5 * float(np.linalg.norm(b - a)) + r)

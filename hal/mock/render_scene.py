@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 from hal.mock.geometry import pose
 from hal.mock.hand import HAND_SEGMENTS, hand_joints_world
 from hal.mock.objects import BOWL_WALL, ObjectKind, SimObject
-from hal.mock.render import F32, Box, Camera, Capsule, Cone, Frame, Plane, Primitive
+from hal.mock.render import F32, Box, Camera, Cone, DrawnCapsule, Frame, Plane, Primitive
 from hal.mock.scene import FLOOR_COLOR, FLOOR_Z, TABLE_CENTER, TABLE_COLOR, TABLE_HALF, Clutter
 from hal.types import CameraIntrinsics, FloatArray
 
@@ -78,16 +78,17 @@ def operator_primitives(world: MockWorld) -> list[Primitive]:
     shoulder, elbow, wrist = op.arm_points()
     joints = hand_joints_world(op.T_world_wrist, op.aperture)
     prims: list[Primitive] = [
-        Capsule(shoulder, elbow, 0.048, SLEEVE),
-        Capsule(elbow, wrist - 0.03 * (wrist - elbow) / np.linalg.norm(wrist - elbow), 0.034, SKIN),
+        DrawnCapsule(shoulder, elbow, 0.048, SLEEVE),
+        DrawnCapsule(elbow, wrist - 0.03 * (wrist - elbow) / np.linalg.norm(wrist - elbow), 0.034,
+                     SKIN),  # fmt: skip
     ]
-    prims += [Capsule(joints[a], joints[b], r, SKIN) for a, b, r in HAND_SEGMENTS]
+    prims += [DrawnCapsule(joints[a], joints[b], r, SKIN) for a, b, r in HAND_SEGMENTS]
     return prims
 
 
 def robot_primitives(world: MockWorld) -> list[Primitive]:
     caps = world.robot_sim.capsules_world()
-    return [Capsule(p0, p1, r, _ROBOT_COLORS.get(n, ROBOT_LINK)) for n, p0, p1, r in caps]
+    return [DrawnCapsule(p0, p1, r, _ROBOT_COLORS.get(n, ROBOT_LINK)) for n, p0, p1, r in caps]
 
 
 def dynamic_primitives(world: MockWorld, with_robot: bool) -> list[Primitive]:
