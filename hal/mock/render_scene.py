@@ -80,7 +80,7 @@ def operator_primitives(world: MockWorld) -> list[Primitive]:
     prims: list[Primitive] = [
         DrawnCapsule(shoulder, elbow, 0.048, SLEEVE),
         DrawnCapsule(elbow, wrist - 0.03 * (wrist - elbow) / np.linalg.norm(wrist - elbow), 0.034,
-                     SKIN),  # fmt: skip
+                     SKIN),
     ]
     prims += [DrawnCapsule(joints[a], joints[b], r, SKIN) for a, b, r in HAND_SEGMENTS]
     return prims
