@@ -305,7 +305,7 @@ def test_bursts_faster_than_the_engine_one_reply_per_sample_and_nothing_grows(
     last_text = "waiting for the console"  # what a superseded reply repeats before any feedback
     tracemalloc.start()
     try:
-        with SlowEngine(server, work_s=0.002) as engine, paired(server, max_queue=None) as ws:
+        with SlowEngine(server, work_s=0.02) as engine, paired(server, max_queue=None) as ws:
             seq = 0
             for burst in range(bursts):
                 first = seq + 1

@@ -21,7 +21,6 @@ import shutil
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -30,12 +29,13 @@ from playwright.sync_api import Browser, Page, sync_playwright
 
 from core.kinematics import fk
 from core.robot import DEFAULT_TCP, GRIPPER, LINK_CAPSULES, Q_HOME
+from hal.factory import Devices
 from hal.quest.config import QuestConfig
 from hal.quest.link import QuestHeadsetLink
 from hal.quest.model_json import robot_model_json
 from hal.quest.protocol import C_TRACK_WEBXR
 from hal.quest.responder import Responder
-from hal.types import HAND_JOINT_NAMES, INDEX_TIP, THUMB_TIP, HeadsetSample
+from hal.types import HAND_JOINT_NAMES, INDEX_TIP, THUMB_TIP, Feedback, HeadsetSample
 
 pytestmark = pytest.mark.browser
 
@@ -469,9 +469,8 @@ def test_y_starts_and_x_stops_an_episode_in_the_live_session(
     q_target = np.array([0.0, -1.2, 1.3, -1.7, -1.57, 0.0])
     T_target = wrist @ tracker.default_wrist_tcp()
     T_base = T_target @ np.linalg.inv(fk(q_target, tracker.tcp()))
-    devices = SimpleNamespace(headset=link, camera=None, robot=None, world=None)
     config = LiveConfig(data_dir=str(tmp_path / "data"), task="pickplace", T_track_base=T_base)
-    session = LiveSession(devices, config, tracker=tracker)
+    session = LiveSession(Devices(headset=link), config)
     set_controller(xr_page, x_button=0, y_button=0)
     session.start()
     try:
@@ -515,9 +514,8 @@ def test_feedback_moves_the_rendered_robot_and_colours_the_end_effector(
     T_base[:3, 3] = [0.6, 0.1, 0.75]  # 0.6 m ahead, on a 0.75 m table
     assert link.read_next(2.0) is not None
     before = xr_page.evaluate("armimic.feedback.received")
-    link.send_feedback({"q": q, "state": "tracking", "solution_index": 1, "n_solutions": 8,
-                        "recording": "recording", "T_track_base": T_base,
-                        "gripper": 0.25})  # fmt: skip
+    link.send_feedback(Feedback(q=q, state="tracking", solution_index=1, n_solutions=8,
+                                recording="recording", T_track_base=T_base, gripper=0.25))
     xr_page.wait_for_function(f"armimic.feedback.received > {before}", timeout=5000)
     robot = xr_page.evaluate("armimic.robot")
     assert np.allclose(robot["q"], q, atol=F32_TOL), robot["q"]  # read back from the drawn links
@@ -538,8 +536,8 @@ def test_feedback_moves_the_rendered_robot_and_colours_the_end_effector(
     q2 = np.array([-0.3, -1.8, 1.9, -0.7, -1.57, 0.0])
     assert link.read_next(2.0) is not None
     before = xr_page.evaluate("armimic.feedback.received")
-    link.send_feedback({"q": q2, "state": "infeasible", "reason": "environment_collision",
-                        "solution_index": 0, "n_solutions": 4, "recording": "paused"})  # fmt: skip
+    link.send_feedback(Feedback(q=q2, state="infeasible", reason="environment_collision",
+                                solution_index=0, n_solutions=4, recording="paused"))
     xr_page.wait_for_function(f"armimic.feedback.received > {before}", timeout=5000)
     robot = xr_page.evaluate("armimic.robot")
     assert np.allclose(robot["q"], q2, atol=F32_TOL)
@@ -553,8 +551,8 @@ def test_feedback_moves_the_rendered_robot_and_colours_the_end_effector(
     T_held = T_base @ fk(q2, DEFAULT_TCP)
     assert link.read_next(2.0) is not None
     before = xr_page.evaluate("armimic.feedback.received")
-    link.send_feedback({"q": q2, "state": "awaiting_realign", "held_T_world_tcp": T_held,
-                        "solution_index": 0, "n_solutions": 4, "recording": "paused"})  # fmt: skip
+    link.send_feedback(Feedback(q=q2, state="awaiting_realign", held_T_track_tcp=T_held,
+                                solution_index=0, n_solutions=4, recording="paused"))
     xr_page.wait_for_function(f"armimic.feedback.received > {before}", timeout=5000)
     assert xr_page.evaluate("armimic.robot.eeColor") == EE_INFEASIBLE
     held = xr_page.evaluate("armimic.held")
@@ -562,7 +560,7 @@ def test_feedback_moves_the_rendered_robot_and_colours_the_end_effector(
     assert xr_page.evaluate("armimic.hud.lines")[0] == "MOVE HAND BACK TO THE ROBOT"
 
     assert link.read_next(2.0) is not None
-    link.send_feedback({"q": q, "state": "tracking", "solution_index": 0, "n_solutions": 8})
+    link.send_feedback(Feedback(q=q, state="tracking", solution_index=0, n_solutions=8))
     xr_page.wait_for_function(f"armimic.robot.eeColor === '{EE_OK}'", timeout=5000)
     assert xr_page.evaluate("armimic.held") is None
 
