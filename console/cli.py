@@ -14,9 +14,34 @@ import os
 import pkgutil
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 import console.commands as commands_pkg
 from hal.errors import ConfigError, DeviceError
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse whose usage errors are one JSON line on stdout when the command line has --json
+    (``main`` sets ``json_errors`` before parsing; every subcommand's parser is of this class)."""
+
+    json_errors = False
+
+    def error(self, message: str) -> NoReturn:
+        if ArgumentParser.json_errors:
+            print(json.dumps({"error": message, "command": self.prog, "usage": True}))
+            sys.exit(2)
+        super().error(message)
+
+
+def fail(args: argparse.Namespace, message: str, code: int = 2) -> int:
+    """Report an error of ``armimic <command>``: one JSON line on stdout with --json, else one
+    line on stderr; returns ``code`` (2: bad input or setup)."""
+    if getattr(args, "json", False):
+        print(json.dumps({"error": message, "command": getattr(args, "command", None)}),
+              flush=True)  # fmt: skip
+    else:
+        print(f"armimic {getattr(args, 'command', '')}: error: {message}", file=sys.stderr)
+    return code
 
 
 def add_common(parser: argparse.ArgumentParser) -> None:
@@ -31,7 +56,7 @@ def add_common(parser: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="armimic",
         description="ARMimic console: collect AR robot demonstrations, train and deploy ACT"
         " policies.",
@@ -53,6 +78,8 @@ def emit(args: argparse.Namespace, payload: object, text: str) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    ArgumentParser.json_errors = "--json" in argv
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(
@@ -67,11 +94,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except (ConfigError, DeviceError, ValueError, FileNotFoundError, ImportError) as exc:
-        print(f"armimic {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        return fail(args, str(exc))
     except KeyboardInterrupt:
-        print(f"armimic {args.command}: interrupted", file=sys.stderr)
-        return 130
+        return fail(args, "interrupted", 130)
 
 
 if __name__ == "__main__":

@@ -8,6 +8,7 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
+from console.cli import fail
 from sessions.errors import SessionsError
 from sessions.store import EpisodeStore, FileProblem
 
@@ -26,8 +27,7 @@ def guarded(fn: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Names
         try:
             return fn(args)
         except SessionsError as exc:
-            print(f"armimic {args.command}: error: {exc}", file=sys.stderr)
-            return 2
+            return fail(args, str(exc))
 
     return run
 

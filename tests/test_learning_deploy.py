@@ -335,3 +335,36 @@ def test_ctrl_c_is_a_normal_end_exit_0_and_no_refusal(checkpoint, small_hal, mon
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert out["reason"] == "stop_request" and out["refusals"] == []
     assert out["end"] == "stop_request: stop requested" and 25 < out["ticks"] < 125
+
+
+def test_cli_table_plane_is_a_hard_limit_of_the_gate(checkpoint, small_hal, capsys):  # type: ignore[no-untyped-def]
+    """--table-z reaches the gate: a table plane above the arm refuses the first command with
+    the table reason, and the run ends as a safety stop (exit 1)."""
+    import json
+
+    from console.cli import main
+
+    argv = ["deploy", "--checkpoint", str(checkpoint), "--robot", "mock", "--hal", str(small_hal),
+            "--duration", "0.4", "--table-z", "0.9", "--json"]  # fmt: skip
+    assert main(argv) == 1
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["reason"] == "safety" and out["commands"] == 0
+    assert out["refusals"][0]["refusal"] == "table", out["refusals"]
+    assert "below the table top (z = 0.900 m" in out["refusals"][0]["detail"]
+
+
+@pytest.mark.parametrize(
+    ("flag", "value", "named"),
+    [("--workspace", "1,2,3", "--workspace"), ("--workspace", "0,0,0,1,1,-1", "--workspace"),
+     ("--table-z", "low", "--table-z"), ("--duration", "x", "--duration")],
+)  # fmt: skip
+def test_cli_bad_safety_options_are_json_errors_under_json(flag, value, named, capsys):  # type: ignore[no-untyped-def]
+    import json
+
+    from console.cli import main
+
+    with pytest.raises(SystemExit) as exit_:
+        main(["deploy", "--checkpoint", "x", flag, value, "--json"])
+    assert exit_.value.code == 2
+    out = json.loads(capsys.readouterr().out.strip())
+    assert named in out["error"] and out["command"] == "armimic deploy"

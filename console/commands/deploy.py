@@ -3,11 +3,39 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 from console.cli import add_common, emit
 from console.cli_common import resolve
+from core.safety import Vec3
 from sessions.paths import data_dir, runs_dir
+
+
+def _table_z(text: str) -> float | None:
+    if text.strip().lower() == "none":
+        return None
+    try:
+        z = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a height in metres or 'none': {text!r}") from None
+    if not math.isfinite(z):
+        raise argparse.ArgumentTypeError(f"the table height must be finite, got {text!r}")
+    return z
+
+
+def _workspace(text: str) -> tuple[Vec3, Vec3]:
+    try:
+        v = [float(x) for x in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not six numbers in metres: {text!r}") from None
+    if len(v) != 6 or not all(math.isfinite(x) for x in v):
+        raise argparse.ArgumentTypeError(f"need six finite numbers XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX, "
+                                         f"got {text!r}")  # fmt: skip
+    lo, hi = (v[0], v[1], v[2]), (v[3], v[4], v[5])
+    if any(a >= b for a, b in zip(lo, hi, strict=True)):
+        raise argparse.ArgumentTypeError(f"each minimum must be below its maximum: {text!r}")
+    return lo, hi
 
 
 def run(args: argparse.Namespace) -> int:
@@ -22,6 +50,8 @@ def run(args: argparse.Namespace) -> int:
         actions=args.actions,
         ensemble_m=args.ensemble_m,
         home=args.home,
+        table_z=args.table_z,
+        workspace=args.workspace,
     )
     outcome = DeploymentRun(request).run()
     emit(args, outcome.to_dict(), f"deploy: {outcome.text}")
@@ -52,6 +82,21 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--duration", type=float, default=60.0, help="seconds to run")
     p.add_argument("--ensemble-m", type=float, default=0.01, help="ensembling weight exp(-m i)")
+    p.add_argument(
+        "--table-z",
+        type=_table_z,
+        default=0.0,
+        metavar="Z|none",
+        help="table plane in the robot base frame [m] no link may go below (default 0: the "
+        "base's mount, an arm bolted to its table); 'none' for an arm on a pedestal",
+    )
+    p.add_argument(
+        "--workspace",
+        type=_workspace,
+        default=None,
+        metavar="XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX",
+        help="box in the robot base frame [m] every link must stay inside (default: none)",
+    )
     p.add_argument(
         "--no-home",
         dest="home",

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
-from core.safety import SafetyDecision, SafetyReason
+from core.safety import SafetyConfig, SafetyDecision, SafetyReason, Vec3
 from learning.deploy.realtime import EndReason, RunSummary
 
 if TYPE_CHECKING:
@@ -46,7 +46,10 @@ class DeployRequest:
     world); calibration: a recorded calibration JSON placing real cameras (None: the mock world
     places them); duration_s [s]; actions: ``auto`` | ``joint`` | ``pose`` (see
     ``learning.deploy.session.make_loop``); ensemble_m: ensembling weight decay; home: move to
-    the training data's start configuration first."""
+    the training data's start configuration first; table_z [m]: the table plane in the robot base
+    frame that no link may go below (None: none, an arm on a pedestal); workspace: (min, max)
+    corners [m] of a box in the base frame every link must stay inside (None: no box). Both are
+    hard limits of the safety gate (``core.safety.SafetyConfig``)."""
 
     checkpoint: Path
     robot: str | None = None
@@ -56,6 +59,13 @@ class DeployRequest:
     actions: str = "auto"
     ensemble_m: float = 0.01
     home: bool = True
+    table_z: float | None = 0.0
+    workspace: tuple[Vec3, Vec3] | None = None
+
+    def safety(self, dt: float) -> SafetyConfig:
+        """The gate's limits for a loop of period dt [s]."""
+        lo, hi = self.workspace if self.workspace is not None else (None, None)
+        return SafetyConfig(dt=dt, table_z=self.table_z, workspace_min=lo, workspace_max=hi)
 
 
 @dataclass(frozen=True)
@@ -239,7 +249,7 @@ class DeploymentRun:
             devices.robot.move_j(np.asarray(bundle.data.start_q), speed=0.5)
         config = DeployConfig(ensemble_m=r.ensemble_m, synchronous=world is not None)
         calibration = deploy_calibration(r.calibration, devices.world)
-        gate = make_gate(on_refusal=self._on_refusal)
+        gate = make_gate(r.safety(config.dt), on_refusal=self._on_refusal)
         loop = self._loop = make_loop(
             bundle, devices.robot, devices.camera, devices.headset, calibration, clock, config,
             gate, actions=r.actions,
