@@ -74,11 +74,9 @@ def record_episodes(
 def reset_mock_episode(devices: Devices, seed: int) -> None:
     """Start episode ``seed`` on the shared mock world and reconnect its devices.
 
-    ``MockWorld.reset`` restarts the world clock, but the mock camera (and the headset's
-    egocentric image) keep the previous episode's last frame and serve it while its age on the
-    new clock is below a frame period — ages come out negative, so for the first seconds the
-    environment model and the recording would show the previous scene. Reconnecting drops those
-    caches; it stays needed until the mock devices notice a reset themselves.
+    ``MockWorld.reset`` restarts the world clock; the mock camera and headset notice the new
+    ``generation`` and render afresh, and reconnecting starts every device (the robot's state
+    included) as a real one would at the start of a set.
     """
     world = devices.world
     if world is None:

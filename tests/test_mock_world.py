@@ -202,3 +202,26 @@ def test_a_motion_failing_again_and_again_bows_towards_the_body_only_once():
             np.testing.assert_allclose(move.bulge, bulge0 + np.array([-0.04, 0.0, 0.0]))
     np.testing.assert_allclose(move.bulge, np.zeros(3))
     assert move.speed_factor == pytest.approx(0.6 * speed0)
+
+
+def test_camera_and_headset_images_follow_a_world_restart():
+    """A restarted world's clock starts again: the mock camera and headset must render the new
+    set-up, not hand out the old one's last frame (in the console, which loops the world, the
+    camera stayed on the first world's frame for as long as that world had run)."""
+    from hal.mock.camera import MockCamera
+    from hal.mock.headset import MockHeadset
+
+    world = MockWorld(WorldConfig(seed=1, width=160, height=120))
+    camera, headset = MockCamera(world=world), MockHeadset(world=world)
+    camera.connect()
+    headset.connect()
+    for _ in range(40):
+        world.step(0.05)
+    before, ego_before = camera.read_latest(), headset.read_image()
+    assert ego_before is not None
+    world.reset(2)
+    world.step(0.05)
+    after, ego_after = camera.read_latest(), headset.read_image()
+    assert ego_after is not None
+    assert after.t_ns < before.t_ns and ego_after.t_ns < ego_before.t_ns  # the new clock's
+    assert not np.array_equal(after.color, before.color)  # the new scene (seed 2)

@@ -14,13 +14,16 @@ from hal.types import RgbdFrame
 
 class MockCamera(RgbdCamera):
     """Renders the shared world's external view at most once per frame period (world clock);
-    between frames ``read_latest`` returns the last frame while it is younger than ``max_age_s``."""
+    between frames ``read_latest`` returns the last frame while it is younger than ``max_age_s``.
+    A restarted world (new ``generation``: its clock starts again) is rendered afresh: a frame
+    of the old set-up is never handed out as the new one's."""
 
     def __init__(self, config: MockCameraConfig | None = None, world: MockWorld | None = None):
         super().__init__()
         self.config = config or MockCameraConfig()
         self.world = world or MockWorld()
         self._last: RgbdFrame | None = None
+        self._generation = 0
 
     def _connect(self) -> None:
         self._last = None
@@ -32,6 +35,8 @@ class MockCamera(RgbdCamera):
         self._require_connected()
         period_s = 1.0 / self.config.fps
         last = self._last
+        if self._generation != self.world.generation:
+            last, self._generation = None, self.world.generation
         if last is None or (self.world.t_ns - last.t_ns) * 1e-9 >= period_s:
             frame = self.world.render_external()
             last = self._last = dataclasses.replace(frame, serial=self.config.serial)

@@ -24,6 +24,7 @@ class MockHeadset(HeadsetLink):
         self.config = config or MockHeadsetConfig()
         self.world = world or MockWorld()
         self._last_image: EgocentricImage | None = None
+        self._generation = 0
         self.feedback_count = 0
 
     def _connect(self) -> None:
@@ -53,6 +54,8 @@ class MockHeadset(HeadsetLink):
         if self.config.image_period_s == 0:
             return None
         last = self._last_image
+        if self._generation != self.world.generation:  # restarted: its clock starts again
+            last, self._generation = None, self.world.generation
         if last is None or (self.world.t_ns - last.t_ns) * 1e-9 >= self.config.image_period_s:
             last = self._last_image = self.world.render_egocentric()
         if (self.world.t_ns - last.t_ns) * 1e-9 > max_age_s:
