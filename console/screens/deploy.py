@@ -196,7 +196,9 @@ class DeployScreen(Screen[None]):
         if not message.ok and r.robot == "mock":
             message.text += " — dry run not passed"
         self.notify(f"{r.checkpoint.name} on {r.robot}: {message.text}", severity=severity)
-        self.query_one("#state", Label).update(f"idle — last: {message.text}")
+        what = "dry run" if r.robot == "mock" else f"run on {r.robot}"
+        verdict = ("passed" if r.robot == "mock" else "ended") if message.ok else "stopped"
+        self.query_one("#state", Label).update(f"idle — last {what} {verdict}")
 
     def on_unmount(self) -> None:
         if self.runner is not None:
