@@ -85,13 +85,19 @@ def select(records: list[EpisodeRecord], query: str, column: str, reverse: bool)
     return sorted(rows, key=sort_key(column), reverse=reverse)
 
 
+def rate_text(r: EpisodeRecord) -> str:
+    """The achieved grid rate, ``9.4 Hz`` (``— Hz`` when unknown: recovered after a crash)."""
+    return "— Hz" if r.achieved_rate_hz is None else f"{r.achieved_rate_hz:.1f} Hz"
+
+
 def details(r: EpisodeRecord) -> str:
     pauses = ", ".join(f"{a:.1f}–{b:.1f}s {why}" for a, b, why in r.pauses[:4]) or "none"
     return "\n".join([
         f"{r.id}  [{r.status}{', in trash' if r.trashed else ''}]",
         f"{r.task} · {r.modality} · set {r.collection_set or '—'}",
         *([f"by {r.operator}"] if r.operator else []),
-        f"{r.duration_s:.1f} s · {r.frames} fr · {r.drops} drops · {r.size / 1e6:.1f} MB",
+        f"{r.duration_s:.1f} s · {r.frames} fr · {r.size / 1e6:.1f} MB",
+        f"rate {rate_text(r)} · {r.drops} drops",
         f"label {r.label} · tags {', '.join(r.tags) or '—'}",
         f"pauses: {pauses}",
         f"notes: {r.notes or '—'}",

@@ -5,6 +5,10 @@ stream is brought onto it from its own timestamps: images by nearest in time, po
 linear translation) between the stream samples around the grid time, joints/hand joints linearly,
 gripper by the latest value. A grid step whose nearest stream data is farther than the tolerance is
 reported in ``gaps`` (the value is still filled with the nearest data, never invented).
+
+Missed grid steps: the live loop's grid starts at the episode start and again at each resume, and a
+late sample fills the step it falls in (``sessions.live``); a step that got no sample is reported as
+a ``grid`` gap and splits ``segments`` as a pause does, so nothing bridges it.
 Frames: ``world`` (fixed at session start), ``base`` (robot base), ``cam_ext`` (external camera).
 """
 
@@ -55,15 +59,21 @@ class AlignConfig:
                              f"{self.max_size}")  # fmt: skip
 
 
+GRID = "grid"
+
+
 @dataclass(frozen=True)
 class Gap:
     """Steps [start, stop) where ``stream`` had no data within tolerance; worst_s: the largest
-    distance [s]."""
+    distance [s]. For ``stream == GRID``: ``missed`` grid steps got no sample between steps
+    start - 1 and start (start == stop: they have no rows); worst_s: the time between those two
+    samples [s]."""
 
     stream: str
     start: int
     stop: int
     worst_s: float
+    missed: int = 0
 
 
 @dataclass
@@ -74,9 +84,9 @@ class AlignedEpisode:
     t_ns (N,) grid times [ns, session monotonic]; q (N,6) [rad]; T_base_tcp, T_world_head,
     T_world_wrist, T_world_base (N,4,4) [m]; hand_joints (N,25,3) [m] in world; gripper (N,) opening
     in [0,1]; gripper_closed (N,) bool; segments: [start, stop) runs of steps without a pause or
-    drop between them (action chunks should not cross them); pauses: [(start_s, end_s, reason)]
-    relative to the first step; image_steps: the grid step of each image row (all N steps unless
-    ``AlignConfig.image_stride`` > 1).
+    missed grid step between them (action chunks must not cross them); pauses: [(start_s,
+    end_s, reason)] relative to the first step; image_steps: the grid step of each image row
+    (all N steps unless ``AlignConfig.image_stride`` > 1).
     """
 
     meta: EpisodeMeta
@@ -195,6 +205,18 @@ def _interp_linear(ts: NDArray[np.int64], v: FloatArray, grid: NDArray[np.int64]
     lo, hi, w = _bracket(ts, grid)
     shape = (-1,) + (1,) * (v.ndim - 1)
     return v[lo] * (1.0 - w.reshape(shape)) + v[hi] * w.reshape(shape)
+
+
+def _grid_steps(grid: NDArray[np.int64], t0_ns: int, resumes: list[int],
+                rate_hz: float) -> tuple[NDArray[np.intp], NDArray[np.int64]]:  # fmt: skip
+    """For each sample (times ``grid`` [ns]): the run it belongs to (runs start at the episode
+    start ``t0_ns`` and at each resume [ns]) and the grid step it fills within its run, counted
+    as ``sessions.live`` does (period ``int(1e9 / rate_hz)`` [ns], a late sample fills the step
+    it falls in)."""
+    period = int(1e9 / rate_hz)
+    anchors = np.unique(np.asarray([min(t0_ns, int(grid[0])), *resumes], dtype=np.int64))
+    run = np.clip(np.searchsorted(anchors, grid, side="right") - 1, 0, len(anchors) - 1)
+    return run, (grid - anchors[run]) // period
 
 
 def _runs(mask: NDArray[np.bool_]) -> list[tuple[int, int]]:
@@ -321,12 +343,16 @@ def read_aligned(path: str | Path, config: AlignConfig | None = None) -> Aligned
     if np.isnan(base).all():
         base = np.repeat(header.calibration.T_world_base[None], n, axis=0)
 
-    period = 1e9 / header.meta.rate_hz
-    breaks = np.flatnonzero(np.diff(grid) > 1.5 * period) + 1
-    bounds = [0, *breaks.tolist(), n]
     summary = header.summary
-    t0 = grid[0]
     spans = summary.pauses if summary else []
+    run, step = _grid_steps(grid, header.meta.t0_ns, [b for _, b, _ in spans], header.meta.rate_hz)
+    missed = np.where(np.diff(run) == 0, np.diff(step) - 1, 0)
+    for i in np.flatnonzero(missed > 0) + 1:
+        gaps.append(Gap(GRID, int(i), int(i), float(grid[i] - grid[i - 1]) / 1e9,
+                        int(missed[i - 1])))  # fmt: skip
+    breaks = np.flatnonzero((np.diff(run) != 0) | (missed > 0)) + 1
+    bounds = [0, *breaks.tolist(), n]
+    t0 = grid[0]
     pauses = [(float(a - t0) / 1e9, float(b - t0) / 1e9, r) for a, b, r in spans]
     return AlignedEpisode(
         meta=header.meta, calibration=header.calibration, summary=summary, t_ns=grid,

@@ -140,10 +140,20 @@ class Calibration:
         return hashlib.sha256(self.to_json().encode()).hexdigest()[:12]
 
 
+def achieved_rate_hz(rate_hz: float, samples: int, missed: int) -> float | None:
+    """Grid samples per second of unpaused recording [Hz]: the grid rate ``rate_hz`` [Hz] times
+    the share of its steps that got a sample (``samples`` of ``samples + missed``), i.e. samples
+    per second of unpaused grid time; None when no grid step passed."""
+    steps = samples + missed
+    return None if steps <= 0 else rate_hz * samples / steps
+
+
 @dataclass
 class Summary:
     """What an episode turned out to hold. pauses: [(start_ns, end_ns, reason)] (monotonic);
-    status: ``ok``, ``recovered`` or ``error``; error: the message of the failure, if any."""
+    status: ``ok``, ``recovered`` or ``error``; error: the message of the failure, if any;
+    drops: grid steps without a recorded sample; achieved_rate_hz: see :func:`achieved_rate_hz`
+    (None when the recorder did not close the episode: a file recovered after a crash)."""
 
     frames: int = 0
     first_ns: int | None = None
@@ -152,6 +162,7 @@ class Summary:
     infeasible_events: int = 0
     solution_switches: int = 0
     drops: int = 0
+    achieved_rate_hz: float | None = None
     status: str = "ok"
     end_reason: str = ""
     error: str = ""

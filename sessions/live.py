@@ -51,7 +51,7 @@ from hal.types import (
 from sessions.base_calibration import load_base, save_base
 from sessions.capture import EpisodeCapture
 from sessions.controls import ControllerEdges, ControllerInjection, Gestures
-from sessions.episode import MODALITIES, Calibration, check_choice
+from sessions.episode import MODALITIES, Calibration, achieved_rate_hz, check_choice
 from sessions.errors import RecordingError
 from sessions.events import (
     BaseMoved,
@@ -346,13 +346,12 @@ class LiveSession:
         )  # fmt: skip
 
     def _achieved_rate(self, cap: EpisodeCapture) -> float | None:
-        """Grid samples per second of unpaused recording so far [Hz]: the grid's rate times the
-        share of its steps that got a sample (None before a second of grid steps)."""
-        frames = cap.recorder.submitted
-        steps = frames + self._missed_steps
-        if steps < self.config.rate_hz:
+        """``sessions.episode.achieved_rate_hz`` so far: missed grid steps and samples the
+        recorder dropped count against it (None before a second of grid steps)."""
+        frames, missed = cap.recorder.submitted, self._missed_steps + cap.recorder.drops
+        if frames + missed < self.config.rate_hz:
             return None
-        return self.config.rate_hz * frames / steps
+        return achieved_rate_hz(self.config.rate_hz, frames, missed)
 
     # ---- driving ---------------------------------------------------------------------------
     def tick(self) -> ProcessedSample | None:
@@ -601,21 +600,20 @@ class LiveSession:
                 return None
             capture, self.capture = self.capture, None
             t = int(t_ns if t_ns is not None else self._last_t_ns)
-            rate = self._achieved_rate(capture)
             if self._missed_steps:
                 capture.recorder.count_drops(self._missed_steps)
             try:
                 record = capture.stop(t, reason)
             finally:  # a full disk raises after the episode was saved and indexed: list it too
                 if capture.record is not None:
-                    self._finished(capture.record, t, rate)
+                    self._finished(capture.record, t)
             return record
 
-    def _finished(self, record: EpisodeRecord, t_ns: int, rate: float | None) -> None:
+    def _finished(self, record: EpisodeRecord, t_ns: int) -> None:
         self.finished.append(record)
         self.events.publish(RecordingStopped(
             t_ns, record.id, record.status, record.frames, record.duration_s,
-            self._missed_steps, rate, record.error))  # fmt: skip
+            self._missed_steps, record.achieved_rate_hz, record.error))  # fmt: skip
 
     def _device_names(self) -> dict[str, str]:
         d = self.devices

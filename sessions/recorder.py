@@ -31,7 +31,7 @@ import numpy as np
 from hal.jpeg import encode_jpeg
 from hal.types import EgocentricImage, FloatArray, RgbdFrame
 from sessions import schema
-from sessions.episode import Calibration, EpisodeMeta, Summary, SummaryBuilder
+from sessions.episode import Calibration, EpisodeMeta, Summary, SummaryBuilder, achieved_rate_hz
 from sessions.errors import DiskFullError, RecordingError, is_disk_full
 from sessions.mcapfile import EpisodeWriter
 from sessions.paths import free_bytes
@@ -297,7 +297,7 @@ class Recorder:
                     topic, t_ns, payload = item
                     self._write(topic, t_ns, payload, t_ns)
             summary = self._builder.close(None)
-            summary.drops = self.drops
+            self._count_steps(summary)
             self._summary = summary
             self._writer.finish(summary)
         except Exception as exc:  # any failure must end in a kept, recoverable file
@@ -319,7 +319,8 @@ class Recorder:
             self.error = RecordingError(f"recording {self.path.name} stopped: {exc}; the "
                                         f"{self.samples_kept} samples written before are kept")
         msg = str(self.error)
-        summary.status, summary.error, summary.drops = "error", msg, self.drops
+        summary.status, summary.error = "error", msg
+        self._count_steps(summary)
         self._summary = summary
         with self._cv:
             self._items.clear()
@@ -328,6 +329,14 @@ class Recorder:
         self._writer.abort()
         if self._on_event is not None:
             self._on_event("recorder_error", {"message": msg, "path": str(self.path)})
+
+    def _count_steps(self, summary: Summary) -> None:
+        """Drops (queue full, and grid steps the live loop missed: ``count_drops``) and the
+        achieved rate: every grid step either got a submitted sample or is a drop."""
+        with self._cv:
+            summary.drops = self.drops
+            summary.achieved_rate_hz = achieved_rate_hz(self.meta.rate_hz, self.submitted,
+                                                        self.drops)  # fmt: skip
 
     def _write(self, topic: str, t_ns: int, payload: Any, log_time: int) -> None:
         self._writer.write(topic, log_time, t_ns, payload)

@@ -52,7 +52,10 @@ RESERVE_BYTES = 256 * 2**10  # room for the index row and footer once the disk i
 @dataclass
 class EpisodeRecord:
     """One index row. pauses: [(start_s, end_s, reason)] relative to the episode start [s];
-    file: path relative to the data folder; size [bytes]; start_wall_ns: Unix time [ns].
+    file: path relative to the data folder; size [bytes]; start_wall_ns: Unix time [ns];
+    drops: grid steps without a recorded sample; achieved_rate_hz: grid samples per second of
+    unpaused recording [Hz] (``sessions.episode.achieved_rate_hz``; None for an episode recovered
+    after a crash, whose missed steps died with the live loop).
 
     The fields are the index table's columns (``_table_sql``, ``_to_row``, ``_from_row``)."""
 
@@ -71,6 +74,7 @@ class EpisodeRecord:
     pauses: list[tuple[float, float, str]] = field(default_factory=list)
     infeasible_events: int = 0
     drops: int = 0
+    achieved_rate_hz: float | None = None
     label: str = "unlabelled"
     notes: str = ""
     tags: list[str] = field(default_factory=list)
@@ -84,7 +88,7 @@ class EpisodeRecord:
 
 #: SQL column type by EpisodeRecord annotation (lists are stored as JSON text).
 _SQL_TYPES = {"str": "TEXT", "int": "INTEGER", "float": "REAL", "bool": "INTEGER",
-              "int | None": "INTEGER"}  # fmt: skip
+              "int | None": "INTEGER", "float | None": "REAL"}  # fmt: skip
 _NOT_NULL = {"task", "modality", "label", "file", "status", "trashed"}
 _EMPTY: dict[str, object] = {"str": "", "int": 0, "float": 0.0}
 _FIELDS = fields(EpisodeRecord)
@@ -100,6 +104,26 @@ def _table_sql() -> str:
             + (" PRIMARY KEY" if f.name == "id" else " NOT NULL" if f.name in _NOT_NULL else "")
             for f in _FIELDS]  # fmt: skip
     return f"CREATE TABLE IF NOT EXISTS episodes ({', '.join(cols)})"
+
+
+def _add_missing_columns(db: sqlite3.Connection) -> None:
+    """Bring an index written by an older version up to EpisodeRecord: add the columns it lacks,
+    nullable (an old row reads NULL there, which ``_decode`` makes the field's empty value)."""
+
+    def missing() -> list[str]:
+        have = {r[1] for r in db.execute("PRAGMA table_info(episodes)")}
+        return [f"{f.name} {_sql_type(str(f.type))}" for f in _FIELDS if f.name not in have]
+
+    if not missing():
+        return
+    db.execute("BEGIN IMMEDIATE")  # two processes opening one old index add each column once
+    try:
+        for column in missing():
+            db.execute(f"ALTER TABLE episodes ADD COLUMN {column}")
+        db.execute("COMMIT")
+    except BaseException:
+        db.execute("ROLLBACK")
+        raise
 
 
 def _encode(value: object) -> object:
@@ -158,6 +182,7 @@ class EpisodeStore:
         self._db.row_factory = sqlite3.Row
         self._db.execute("PRAGMA journal_mode=WAL")
         self._db.execute(_table_sql())
+        _add_missing_columns(self._db)
         self._reserve = self.root / ".reserve"
         self._ensure_reserve()
         self.problems: list[FileProblem] = []
@@ -199,7 +224,7 @@ class EpisodeStore:
         if summary.status == "error":
             try:
                 rebuilt = recover_file(path, self.trash, error=summary.error)
-                rebuilt.drops = summary.drops
+                rebuilt.drops, rebuilt.achieved_rate_hz = summary.drops, summary.achieved_rate_hz
                 summary = rebuilt
             except (OSError, EpisodeFileError) as exc:
                 when = "once the disk has room" if is_disk_full(exc) else "on the next start"
@@ -220,9 +245,9 @@ class EpisodeStore:
         pauses = [((a - t0) / 1e9, (b - t0) / 1e9, r) for a, b, r in s.pauses]
         cur = self._exec(
             "UPDATE episodes SET duration_s=?, frames=?, pauses=?, infeasible_events=?, "
-            "drops=?, size=?, status=?, error=? WHERE id=?",
+            "drops=?, achieved_rate_hz=?, size=?, status=?, error=? WHERE id=?",
             (s.duration_s, s.frames, json.dumps(pauses), s.infeasible_events, s.drops,
-             _size(path), s.status, s.error, episode_id),
+             s.achieved_rate_hz, _size(path), s.status, s.error, episode_id),
         )  # fmt: skip
         return cur.rowcount > 0
 

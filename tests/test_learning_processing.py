@@ -193,3 +193,24 @@ def test_start_configuration_comes_from_recording_starts(tmp_path) -> None:
     write_dataset(tmp_path / "ds", [a, late, b], 10.0)
     ds = ChunkDataset(tmp_path / "ds", chunk_size=4, image_hw=(24, 32))
     assert np.allclose(ds.start_q, a.steps[0, features.Q])
+
+
+def test_no_pair_spans_a_missed_grid_step(tmp_path) -> None:
+    """Processing builds its episodes from the aligned segments, which a missed grid step
+    splits: no observation or action chunk reaches across one (issue 14)."""
+    from test_sessions_align import LATE_AND_MISSED, record_late_and_missed
+
+    from learning.processing.episode import process_episode
+    from sessions.align import GRID, read_aligned
+    from sessions.store import EpisodeStore
+
+    with EpisodeStore(tmp_path) as store:
+        rec = record_late_and_missed(store)
+    ep = read_aligned(tmp_path / rec.file)
+    out = process_episode(ep, (24, 32))
+    step_of = {round(t, 6): k for t, (k, _) in zip(ep.t_s.tolist(), LATE_AND_MISSED, strict=True)}
+    for e in out:  # the unit chunks are cut from (chunk_at pads at its end, never leaves it)
+        steps = [step_of[round(t, 6)] for t in e.t_s.tolist()]
+        assert steps == list(range(steps[0], steps[0] + len(steps)))  # consecutive grid steps
+    assert [len(e.t_s) for e in out] == [6, 8, 3]
+    assert [g.start for g in ep.gaps if g.stream == GRID] == [6, 14]

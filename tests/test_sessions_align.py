@@ -7,12 +7,27 @@ import pytest
 from scipy.spatial.transform import Rotation
 from test_sessions_helpers import PERIOD, T0, K, make_sample, pose_at, q_at, record_episode
 
-from sessions.align import AlignConfig, read_aligned
+from sessions.align import GRID, AlignConfig, Gap, read_aligned
 from sessions.capture import EpisodeCapture
 from sessions.episode import Calibration
 from sessions.errors import AlignmentError, EpisodeFileError
 from sessions.recorder import RecorderConfig
-from sessions.store import EpisodeStore
+from sessions.store import EpisodeRecord, EpisodeStore
+
+#: (grid step, lateness [s]) of each sample a loaded live loop hands over: steps 5 and 11 come
+#: late within their step, steps 6, 15 and 16 get none (sessions.live counts them as drops).
+LATE_AND_MISSED = [(k, 0.09 if k in (5, 11) else 0.0) for k in range(20) if k not in (6, 15, 16)]
+
+
+def record_late_and_missed(store: EpisodeStore) -> EpisodeRecord:
+    """An episode recorded as ``LATE_AND_MISSED`` says: 17 samples, 3 missed grid steps."""
+    cap = EpisodeCapture.open(store, task="pickplace", modality="robot",
+                              calibration=Calibration(T_world_cam=np.eye(4), intrinsics=K),
+                              t0_ns=T0, config=RecorderConfig(block_when_full=True, fsync=False))
+    for k, late_s in LATE_AND_MISSED:
+        assert cap.submit(make_sample(T0 + k * PERIOD + int(late_s * 1e9)))
+    cap.recorder.count_drops(3)  # as LiveSession.stop_recording does with its missed steps
+    return cap.stop(T0 + 20 * PERIOD)
 
 
 def test_streams_are_interpolated_onto_the_grid(tmp_path):
@@ -66,6 +81,20 @@ def test_pause_splits_segments_and_is_reported(tmp_path):
     (start, end, reason), = ep.pauses
     assert (start, end) == pytest.approx((1.0, 2.0)) and reason == "infeasible:speed_limit"
     assert ep.ext_color is None and ep.depth is None
+
+
+def test_missed_grid_steps_are_gaps_that_split_segments(tmp_path):
+    """A grid step without a sample splits the segment even when the samples around it are
+    only 1.1 periods apart; a sample late within its own step (1.9 periods after the one
+    before) is no gap (issue 14)."""
+    with EpisodeStore(tmp_path) as store:
+        rec = record_late_and_missed(store)
+    ep = read_aligned(tmp_path / rec.file, AlignConfig(images=False))
+    assert ep.n_steps == 17 and ep.segments == [(0, 6), (6, 14), (14, 17)]
+    grid = [g for g in ep.gaps if g.stream == GRID]
+    assert grid == [Gap(GRID, 6, 6, pytest.approx(0.11), 1),
+                    Gap(GRID, 14, 14, pytest.approx(0.3), 2)]  # fmt: skip
+    assert grid == ep.gaps  # every stream has data at each sample's time
 
 
 def test_a_stream_that_stops_is_reported_as_a_gap(tmp_path):

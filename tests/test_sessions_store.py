@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import json
+import sqlite3
 
 import pytest
+from test_sessions_align import record_late_and_missed
 from test_sessions_helpers import mcap_files, record_episode
 
+from sessions import paths
 from sessions.errors import EpisodeNotFoundError, InvalidValueError
 from sessions.store import EpisodeStore
 
@@ -125,9 +128,9 @@ def test_cli_episodes_roundtrip(tmp_path, capsys):
     assert main(["episodes", "list", *d]) == 0
     assert [e["id"] for e in json.loads(capsys.readouterr().out)["episodes"]] == [rec.id]
     assert main(["episodes", "label", rec.id, "meh", *d]) == 2
-    assert "unknown label 'meh'" in capsys.readouterr().err
+    assert "unknown label 'meh'" in json.loads(capsys.readouterr().out)["error"]  # --json
     assert main(["episodes", "show", "zzz", *d]) == 2
-    assert "no episode with id 'zzz'" in capsys.readouterr().err
+    assert "no episode with id 'zzz'" in json.loads(capsys.readouterr().out)["error"]
     assert main(["episodes", "delete", rec.id, *d]) == 0
     assert main(["episodes", "purge", *d]) == 2  # needs --yes
     assert main(["episodes", "purge", "--yes", *d]) == 0
@@ -153,3 +156,51 @@ def test_rebuild_index_while_recording_keeps_the_episode(tmp_path):
             assert report.added == [] and not report.problems  # locked: left alone
         rec = cap.stop(T0 + 100_000_000)
         assert rec.id == cap.id and rec.status == "ok" and rec.frames == 1
+
+
+def test_achieved_rate_is_in_the_row_the_file_and_the_cli(store, tmp_path, capsys):
+    """17 samples and 3 missed grid steps at 10 Hz: 8.5 Hz achieved, kept by a rebuild (it is in
+    the file's summary) and shown by ``episodes list`` and ``show`` (issue 14)."""
+    from console.cli import main
+
+    rec = record_late_and_missed(store)
+    assert (rec.frames, rec.drops, rec.achieved_rate_hz) == (17, 3, pytest.approx(8.5))
+    store.rebuild_index()
+    assert store.get(rec.id).achieved_rate_hz == pytest.approx(8.5)
+    d = ["--data-dir", str(tmp_path)]
+    assert main(["episodes", "list", *d]) == 0
+    assert "   17 fr  8.5 Hz " in capsys.readouterr().out
+    assert main(["episodes", "show", rec.id, *d]) == 0
+    assert "achieved_rate_hz   8.5 Hz" in capsys.readouterr().out
+
+
+#: The episodes table before achieved_rate_hz (git show 342d6c3:sessions/store.py).
+OLD_TABLE = """CREATE TABLE IF NOT EXISTS episodes (
+    id TEXT PRIMARY KEY, task TEXT NOT NULL, modality TEXT NOT NULL, operator TEXT,
+    collection_set TEXT, start_wall_ns INTEGER, duration_s REAL, frames INTEGER,
+    pauses TEXT, infeasible_events INTEGER, drops INTEGER, label TEXT NOT NULL,
+    notes TEXT, tags TEXT, file TEXT NOT NULL, size INTEGER, calibration_hash TEXT,
+    status TEXT NOT NULL, error TEXT, trashed INTEGER NOT NULL DEFAULT 0, seed INTEGER
+)"""
+
+
+def test_an_old_index_keeps_its_rows_and_gains_the_new_columns(tmp_path):
+    with EpisodeStore(tmp_path) as s:
+        rec = s.label(record_episode(s, n=5).id, "success")
+    row = dict(rec.to_dict(), pauses=json.dumps(rec.pauses), tags=json.dumps(rec.tags))
+    old_cols = [c.split()[0] for c in OLD_TABLE.split("(", 1)[1].split(",")]
+    for suffix in ("", "-wal", "-shm"):
+        (tmp_path / f"{paths.index_path(tmp_path).name}{suffix}").unlink(missing_ok=True)
+    with sqlite3.connect(paths.index_path(tmp_path)) as db:
+        db.execute(OLD_TABLE)
+        db.execute(f"INSERT INTO episodes ({', '.join(old_cols)}) VALUES "
+                   f"({', '.join('?' * len(old_cols))})", [row[c] for c in old_cols])  # fmt: skip
+    with EpisodeStore(tmp_path) as s:
+        again = s.get(rec.id)
+        assert again == type(rec)(**{**rec.to_dict(), "achieved_rate_hz": None})
+        assert again.label == "success" and again.status == "ok"
+        new = record_late_and_missed(s)
+        assert s.get(new.id).achieved_rate_hz == pytest.approx(8.5)
+    with sqlite3.connect(paths.index_path(tmp_path)) as db:
+        cols = [r[1] for r in db.execute("PRAGMA table_info(episodes)")]
+    assert cols[: len(old_cols)] == old_cols and "achieved_rate_hz" in cols

@@ -11,6 +11,7 @@ from typing import Any
 
 from console.cli import add_common, emit
 from console.cli_common import guarded, open_store, report_problems
+from console.episode_rows import rate_text
 from sessions.episode import LABELS, MODALITIES
 from sessions.store import EpisodeRecord, EpisodeStore
 
@@ -23,12 +24,14 @@ def row_line(r: EpisodeRecord) -> str:
     tags = ",".join(r.tags)
     return (
         f"{r.id:34} {r.task:9} {r.modality:7} {_when(r.start_wall_ns)} {r.duration_s:6.1f}s "
-        f"{r.frames:5d} fr {len(r.pauses):2d} pauses {r.label:10} {r.status:9} {tags}"
+        f"{r.frames:5d} fr {rate_text(r):>7} {len(r.pauses):2d} pauses {r.label:10} "
+        f"{r.status:9} {tags}"
     )
 
 
 def show_text(r: EpisodeRecord) -> str:
-    lines = [f"{k:18} {v}" for k, v in r.to_dict().items() if k not in ("pauses", "tags")]
+    lines = [f"{k:18} {rate_text(r) if k == 'achieved_rate_hz' else v}"
+             for k, v in r.to_dict().items() if k not in ("pauses", "tags")]  # fmt: skip
     lines.append(f"{'tags':18} {', '.join(r.tags) or '-'}")
     lines.append(f"{'pauses':18} {len(r.pauses)}")
     lines += [f"  {a:7.2f}s – {b:7.2f}s  {reason}" for a, b, reason in r.pauses]

@@ -1,4 +1,7 @@
-"""An aligned recording -> processed episodes (one per pause-free segment) for the dataset."""
+"""An aligned recording -> processed episodes for the dataset: one per segment of consecutive grid
+steps (``AlignedEpisode.segments``: split at pauses and missed grid steps), further split at IK
+solution switches. Observation/action chunks are cut within one processed episode, so none reaches
+across a pause or a missed step."""
 
 from __future__ import annotations
 
@@ -109,8 +112,8 @@ def process_episode(
     preview: Path | None = None,
     pose_frame: str = "camera",
 ) -> list[Episode]:
-    """Masked, red-lined images and step vectors (TCP poses in ``pose_frame``), split at pauses;
-    ``preview`` gets PNGs."""
+    """Masked, red-lined images and step vectors (TCP poses in ``pose_frame``), one episode per
+    segment (see the module docstring) of at least 2 steps; ``preview`` gets PNGs."""
     if ep.ext_color is None or ep.ego_color is None:
         missing = [
             n for n, v in (("ext_color", ep.ext_color), ("ego_color", ep.ego_color)) if v is None
