@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from console.cli import add_common, emit
+from console.cli import add_common, emit, fail
 from console.cli_common import resolve
 from sessions.errors import SessionsError
 from sessions.paths import data_dir, datasets_dir
@@ -19,15 +19,6 @@ def parse_hw(text: str) -> tuple[int, int]:
     except ValueError:
         raise argparse.ArgumentTypeError(f"size must be HxW, e.g. 120x160, got {text!r}") from None
     return h, w
-
-
-def fail(args: argparse.Namespace, message: str) -> int:
-    """One clear error line (a JSON object under --json) and exit code 2."""
-    if args.json:
-        print(json.dumps({"error": message}))
-    else:
-        print(f"armimic process: error: {message}", file=sys.stderr)
-    return 2
 
 
 def run(args: argparse.Namespace) -> int:

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 
-from console.cli import add_common, emit
+from console.cli import add_common, emit, fail
 from console.cli_common import guarded, open_store
 from sessions.episode import LABELS
 from sessions.replay import ROBOTS, ReplayResult, replay_file, replay_set
@@ -21,21 +20,17 @@ def _line(r: ReplayResult) -> str:
 @guarded
 def cmd_replay(args: argparse.Namespace) -> int:
     if args.all == bool(args.episode):
-        print("armimic replay: error: give one EPISODE id, or --all (with --task)", file=sys.stderr)
-        return 2
+        return fail(args, "give one EPISODE id, or --all (with --task)")
     with open_store(args) as store:
         if args.episode:
             if args.all is False and args.robot != "mock" and args.hal is None:
-                print("armimic replay: error: --robot ur needs --hal CONFIG with [hal.robot] "
-                      "type = 'ur'", file=sys.stderr)  # fmt: skip
-                return 2
+                return fail(args, "--robot ur needs --hal CONFIG with [hal.robot] type = 'ur'")
             rec = store.get(args.episode)
             r = replay_file(store.file_path(rec), args.robot, args.hal)
             emit(args, r.to_dict(), _line(r))
             return 0 if r.success is not False else 1
         if args.robot != "mock":
-            print("armimic replay: error: --all replays on the mock world only", file=sys.stderr)
-            return 2
+            return fail(args, "--all replays on the mock world only")
 
         def progress(r: ReplayResult) -> None:
             if args.json:
