@@ -1,6 +1,6 @@
 """Soak the console: left untouched on the mock world under tmux, with a CPU hog beside it.
 
-    armimic bench console-soak [--minutes M] [--hogs N] [--keep DIR] [--json]
+    armimic bench console-soak [--minutes M] [--hogs N] [--nice N] [--keep DIR] [--json]
 
 What a lab sees when the console is left running for hours on a machine that trains beside it:
 the console runs in a detached 80x24 tmux session with a fresh home and data folder (so no HAL
@@ -74,13 +74,20 @@ def _armimic(data_dir: Path, *args: str, timeout: float = 1800) -> dict[str, Any
     return result
 
 
-def _hogs(n: int) -> list[subprocess.Popen[bytes]]:
-    return [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
+def _hogs(n: int, nice: int) -> list[subprocess.Popen[bytes]]:
+    """n busy loops at niceness ``nice`` (10: what a training the console starts runs at)."""
+
+    def lower() -> None:
+        os.nice(nice)
+
+    loop = [sys.executable, "-c", "while True: pass"]
+    return [subprocess.Popen(loop, preexec_fn=lower) for _ in range(n)]
 
 
 def _longest_stuck(samples: list[tuple[float, str | None]]) -> float:
     """Longest run of one unchanged non-tracking state line [s] (no line counts as stuck too)."""
-    longest, since, last = 0.0, 0.0, "TRACKING"
+    longest, since = 0.0, 0.0
+    last: str | None = "TRACKING"
     for t, line in samples:
         if line != last:
             since, last = t, line
@@ -112,7 +119,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     _tmux("kill-session", "-t", SESSION, check=False)
     cmd = f"env -u ARMIMIC_DATA_DIR HOME={home} {console} --data-dir {data}; sleep 600"
     _tmux("new-session", "-d", "-s", SESSION, "-x", "80", "-y", "24", cmd)
-    hogs = _hogs(args.hogs)
+    hogs = _hogs(args.hogs, args.nice)
     samples: list[tuple[float, str | None]] = []
     t0 = time.monotonic()
     load: list[float] = []
@@ -144,6 +151,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     result = {
         "minutes": round(elapsed / 60, 2),
         "hogs": args.hogs,
+        "hog_nice": args.nice,
         "load_avg_1m_mean": round(sum(load) / max(len(load), 1), 2),
         "takes": len(episodes),
         "takes_per_min": round(len(episodes) / max(elapsed / 60, 1e-9), 2),
@@ -173,6 +181,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                                 description=(__doc__ or "").split("\n")[0])
     p.add_argument("--minutes", type=float, default=20.0, help="how long to leave it running")
     p.add_argument("--hogs", type=int, default=2, help="busy-loop processes beside it")
+    p.add_argument("--nice", type=int, default=0, choices=range(20), metavar="N",
+                   help="niceness of the hogs (default 0; 10 is how the console runs training)")
     p.add_argument("--keep", default=None, metavar="DIR", help="work folder (default: a temp dir)")
     p.add_argument("--json", action="store_true", help="print only the JSON line")
     args = p.parse_args(argv)
