@@ -219,6 +219,8 @@ class LiveSession:
         self.capture: EpisodeCapture | None = None
         self.finished: list[EpisodeRecord] = []
         self.errors: list[str] = []
+        self._failure_lock = threading.Lock()
+        self._failures_reported: set[str] = set()
         self._injected = ControllerInjection()
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
@@ -394,12 +396,23 @@ class LiveSession:
             try:
                 self.poll(wait_s=period_s)
             except RecordingError as exc:
-                if str(exc) not in self.errors[-1:]:  # the recorder's writer said so first
-                    self._fail(str(exc), RecorderFailed)
-                self.stop_recording(reason=f"recorder failed: {exc}")
+                self._recorder_failed(str(exc))
+                try:  # what it wrote is saved and indexed; stopping says the same error again
+                    self.stop_recording(reason=f"recorder failed: {exc}")
+                except RecordingError as again:
+                    self._recorder_failed(str(again))
             except (DeviceError, ValueError) as exc:
                 self._fail(str(exc), SessionFailed)
                 self._stop.wait(period_s)
+
+    def _recorder_failed(self, message: str) -> None:
+        """Publish a recording's failure once: the recorder's writer thread and this loop both
+        see it, in either order (a lock of its own: the writer must never wait on the session)."""
+        with self._failure_lock:
+            if message in self._failures_reported:
+                return
+            self._failures_reported.add(message)
+        self._fail(message, RecorderFailed)
 
     def _fail(self, message: str, kind: type[RecorderFailed] | type[SessionFailed]) -> None:
         self.errors.append(message)
@@ -581,6 +594,8 @@ class LiveSession:
             )  # fmt: skip
             self._next_grid_ns = t
             self._missed_steps = 0
+            with self._failure_lock:
+                self._failures_reported.clear()
             self.events.publish(RecordingStarted(t, self.capture.id))
             return self.capture
 
@@ -591,7 +606,7 @@ class LiveSession:
             self.events.publish(SamplesDropped(self._last_t_ns,
                                                total if isinstance(total, int) else 0))
         else:
-            self._fail(str(data.get("message", data)), RecorderFailed)
+            self._recorder_failed(str(data.get("message", data)))
 
     def stop_recording(self, t_ns: int | None = None, reason: str = "stopped") -> EpisodeRecord | None:  # noqa: E501
         """End the episode in progress (X); returns its index row, None when not recording."""
