@@ -458,8 +458,7 @@ def test_a_full_disk_stops_the_recording_not_the_real_time_loop(tiny_disk: Path)
     events = session.events.subscribe()
     world.start()
     try:
-        session.start()
-        episode = session.start_recording().id
+        session.start()  # the mock operator's Y starts its one take of this world
         wait_world_s(world, 60.0, until=lambda: session.status().error is not None)
         failed_at, t_failed = headset.feedback_count, session.status().t_ns
         wait_world_s(world, 1.0)  # the loop keeps going after the failure
@@ -472,21 +471,18 @@ def test_a_full_disk_stops_the_recording_not_the_real_time_loop(tiny_disk: Path)
     seen: list[SessionEvent] = []
     while not events.empty():
         seen.append(events.get())
-    # The mock operator may press Y for its own take after ours failed; that take fails on the
-    # full disk too. Each failed recording is reported exactly once, ours included.
-    failures = [e.message for e in seen if isinstance(e, RecorderFailed)]
-    mine = [m for m in failures if episode in m]
-    assert len(mine) == 1 and len(set(failures)) == len(failures), failures
-    message = mine[0]
-    assert message.startswith("disk full: recording ")
+    (episode,) = [e.episode_id for e in seen if isinstance(e, RecordingStarted)]
+    failures = [e for e in seen if isinstance(e, RecorderFailed)]
+    assert len(failures) == 1, [f.message for f in failures]
+    message = failures[0].message
+    assert message.startswith("disk full: recording ") and episode in message
     assert "samples written before are kept" in message
-    assert session.errors == failures and st.error in failures
+    assert session.errors == [message] and st.error == message
     row = session.store.get(episode)
     assert row.status == "error" and row.error.startswith(message)
     stopped = [e for e in seen if isinstance(e, RecordingStopped)]
-    assert [e.status for e in stopped if e.episode_id == episode] == ["error"]
-    assert all(e.status == "error" for e in stopped)
-    assert session.finished[0].id == episode
+    assert [(e.episode_id, e.status) for e in stopped] == [(episode, "error")]
+    assert [r.id for r in session.finished] == [episode]
 
 
 def test_armimic_record_realtime_returns_with_the_disk_full_message(tiny_disk: Path) -> None:
