@@ -11,7 +11,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hal.mock.render import F32, Camera
-from hal.types import CameraIntrinsics, FloatArray
+from hal.types import CameraIntrinsics
 
 #: Depth units of the mock RealSense [m per count] (the D4xx default).
 DEPTH_SCALE = 0.001
@@ -107,7 +107,3 @@ def colorize_depth(
     rgb = cv2.cvtColor(cv2.applyColorMap(u8, cv2.COLORMAP_TURBO), cv2.COLOR_BGR2RGB)
     rgb[depth == 0] = 0
     return rgb
-
-
-def optical_from_head(T_world_head: FloatArray) -> FloatArray:
-    return T_world_head @ HEAD_TO_OPTICAL
