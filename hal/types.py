@@ -70,13 +70,20 @@ class HeadsetSample:
 
 @dataclass(frozen=True, slots=True)
 class EgocentricImage:
-    """An egocentric (passthrough) JPEG frame from the headset, with the head pose at capture."""
+    """An egocentric (passthrough) JPEG frame from the headset, with the head pose at capture.
+
+    T_head: head pose in the headset's ``track`` frame at exposure [m]. intrinsics: the image's
+    pinhole model where the headset reports it. T_head_cam: the camera's optical frame (x right,
+    y down, z forward) in the head frame [m] where the headset reports it; the camera's pose at
+    exposure is ``T_head @ T_head_cam``."""
 
     seq: int
     headset_t_ns: int
     t_ns: int
     jpeg: bytes
     T_head: FloatArray | None = None
+    intrinsics: CameraIntrinsics | None = None
+    T_head_cam: FloatArray | None = None
 
 
 @dataclass(frozen=True, slots=True)
