@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import abc
 import time
+from dataclasses import dataclass
 from types import TracebackType
 from typing import Protocol, Self
 
@@ -136,13 +137,26 @@ class HeadsetLink(Device):
         """True when no sample arrived for longer than the link's stale threshold (150 ms)."""
 
 
-class SimWorld(Protocol):
-    """What a session may ask of a simulated world (``hal.mock.world.MockWorld``). Its truth
-    stands in for calibration: each world (a ``generation``, one per ``reset``) has its own
-    robot base and camera pose in the headset's track frame [m]."""
+@dataclass(frozen=True)
+class RevealedPoses:
+    """A simulated world's true set-up, handed to a session in place of calibration: the robot
+    base and the external camera (optical frame: x right, y down, z forward) in the world, which
+    is the headset's track frame, 4x4 [m]."""
 
     T_world_base: FloatArray
     T_world_cam: FloatArray
+
+
+class SimWorld(Protocol):
+    """What a session may ask of a simulated world (``hal.mock.world.MockWorld``). Each world (a
+    ``generation``, one per ``reset``) has its own robot base and camera pose in the headset's
+    track frame [m]; ``revealed`` hands them out, or is None when the world keeps them to itself
+    as real devices do (``[hal.world] reveal_calibration = false``): the session then needs its
+    stored calibrations."""
+
+    @property
+    def revealed(self) -> RevealedPoses | None:
+        """The true base and camera poses of this generation, None when they are hidden."""
 
     @property
     def generation(self) -> int:

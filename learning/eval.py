@@ -66,7 +66,9 @@ def run_rollout(
     try:
         if bundle.data.start_q is not None:
             robot.move_j(np.asarray(bundle.data.start_q), speed=1.0)
-        calib = DeployCalibration(world.T_world_base, world.T_world_cam)
+        revealed = world.revealed
+        assert revealed is not None  # this world is built with the default reveal_calibration
+        calib = DeployCalibration(revealed.T_world_base, revealed.T_world_cam)
         cam = camera_offset(bundle, calib)
         cam = None if cam is None else (round(cam[0], 4), round(cam[1], 2))
         loop = make_loop(

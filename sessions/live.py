@@ -269,13 +269,15 @@ class LiveSession:
         top is z = 0 of its frame, the base stands level on it), else None."""
         if self.config.table_z_m is not None:
             return float(self.config.table_z_m)
-        return None if self.world is None else -float(self.world.T_world_base[2, 3])
+        revealed = None if self.world is None else self.world.revealed
+        return None if revealed is None else -float(revealed.T_world_base[2, 3])
 
     def _initial_base(self) -> FloatArray | None:
         if self.config.T_track_base is not None:
             return np.asarray(self.config.T_track_base, dtype=np.float64)
-        if self.world is not None:
-            return np.array(self.world.T_world_base, dtype=np.float64)
+        revealed = None if self.world is None else self.world.revealed
+        if revealed is not None:
+            return np.array(revealed.T_world_base, dtype=np.float64)
         return load_base(self.root, self.config.collection_set)
 
     def _initial_wrist_tcp(self) -> FloatArray:
@@ -286,7 +288,8 @@ class LiveSession:
     def _initial_camera(self) -> FloatArray | None:
         if self.config.T_track_cam is not None:
             return np.asarray(self.config.T_track_cam, dtype=np.float64)
-        return None if self.world is None else np.array(self.world.T_world_cam, dtype=np.float64)
+        revealed = None if self.world is None else self.world.revealed
+        return None if revealed is None else np.array(revealed.T_world_cam, dtype=np.float64)
 
     @property
     def T_world_base(self) -> FloatArray | None:

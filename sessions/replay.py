@@ -80,10 +80,11 @@ def _mock_world(ep: AlignedEpisode) -> Any:
                           "in its metadata); replay it with --robot ur")  # fmt: skip
     cfg = {**ep.meta.world, "mode": "robot", "realtime": False}
     world = MockWorld(WorldConfig.from_dict(cfg, where=f"episode {ep.id} world"))
-    T_track_world = ep.calibration.T_track_world
-    if T_track_world is not None:  # the mock's tracking frame is its world frame
+    T_track_world, revealed = ep.calibration.T_track_world, world.revealed
+    # the mock's tracking frame is its world frame; a world that hides its set-up is not checked
+    if T_track_world is not None and revealed is not None:
         recorded = T_track_world @ ep.calibration.T_world_base
-        off = float(np.linalg.norm(recorded[:3, 3] - world.T_world_base[:3, 3]))
+        off = float(np.linalg.norm(recorded[:3, 3] - revealed.T_world_base[:3, 3]))
         if off > 0.005:
             raise ReplayError(f"episode {ep.id}: the rebuilt mock world puts the robot base "
                               f"{off * 1000:.0f} mm from where it was recorded (the base was "

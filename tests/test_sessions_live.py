@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pytest
 
-from hal.base import HeadsetLink
+from hal.base import HeadsetLink, RevealedPoses
 from hal.errors import DeviceTimeoutError
 from hal.factory import Devices
 from hal.mock.hand import T_WRIST_PINCH
@@ -337,8 +337,7 @@ class FakeWorld:
     """The SimWorld protocol with a given base pose (no simulation)."""
 
     def __init__(self, T_world_base: np.ndarray) -> None:
-        self.T_world_base = T_world_base
-        self.T_world_cam = np.eye(4)
+        self.revealed: RevealedPoses | None = RevealedPoses(T_world_base, np.eye(4))
         self.generation, self.seed, self.t_ns, self.realtime = 1, 0, 0, True
 
     def step(self, dt_s: float) -> None:
@@ -359,6 +358,9 @@ def test_the_table_plane_comes_from_the_config_or_the_mock_world(tmp_path):
     T = np.eye(4)
     T[2, 3] = 0.03  # the mock's base stands on its table top (z = 0) ... here 3 cm above it
     assert monitor_table(Devices(headset, world=FakeWorld(T))) == pytest.approx(-0.03)
+    hidden = FakeWorld(T)
+    hidden.revealed = None  # reveal_calibration = false: the world keeps its base pose to itself
+    assert monitor_table(Devices(headset, world=hidden)) is None
 
 
 def test_keyboard_presses_are_injected_into_the_processed_samples(tmp_path):

@@ -19,6 +19,9 @@ import time
 
 import numpy as np
 
+from core.robot import GRIPPER
+from hal.base import RevealedPoses
+from hal.jpeg import encode_jpeg
 from hal.mock import render_scene
 from hal.mock.geometry import inv
 from hal.mock.hand import hand_joints_world
@@ -49,11 +52,9 @@ from hal.mock.sensors import (
 )
 from hal.mock.tasks import success
 from hal.mock.world_config import WorldConfig
+from hal.types import EgocentricImage, FloatArray, HeadsetSample, RgbdFrame
 
 __all__ = ["MockWorld", "WorldConfig"]
-from core.robot import GRIPPER
-from hal.jpeg import encode_jpeg
-from hal.types import EgocentricImage, FloatArray, HeadsetSample, RgbdFrame
 
 SUBSTEP_S = 0.004
 #: Grasp thresholds [m]: the fingers hold an object once they are within this of its width, and
@@ -129,6 +130,15 @@ class MockWorld:
     @property
     def realtime(self) -> bool:
         return self.config.realtime
+
+    @property
+    def revealed(self) -> RevealedPoses | None:
+        """The true base and camera poses handed to sessions, None when
+        ``config.reveal_calibration`` is false (then only ``truth()`` has them)."""
+        with self._lock:
+            if not self.config.reveal_calibration:
+                return None
+            return RevealedPoses(self.T_world_base.copy(), self.T_world_cam.copy())
 
     def describe(self) -> dict[str, object]:
         """The world's settings and the seed of the running episode (stored with episodes)."""

@@ -27,6 +27,11 @@ class WorldConfig:
     the UR3e / skims the table on its first reach. width/height: image size [px] of both views.
     depth_noise: RealSense-like depth noise and holes (off gives ideal depth). base_jitter_m /
     base_jitter_deg: randomisation of the robot base pose on the table.
+    reveal_calibration: hand the true base and camera poses to sessions (``MockWorld.revealed``);
+    false keeps them to the world, as real devices do, so a session needs stored calibrations.
+    hand_noise_mm: hand-tracking noise of what the headset reports [mm], the standard deviation
+    of a per-joint, per-sample Gaussian and of a slowly drifting offset of the whole hand; 0 =
+    exact (the operator's true hand).
     """
 
     task: str = "pickplace"
@@ -44,6 +49,8 @@ class WorldConfig:
     depth_noise: bool = True
     base_jitter_m: float = 0.02
     base_jitter_deg: float = 10.0
+    reveal_calibration: bool = True
+    hand_noise_mm: float = 3.0
 
     def __post_init__(self) -> None:
         if self.task not in TASKS:
@@ -56,7 +63,7 @@ class WorldConfig:
         _check_type("clutter", self.clutter, int)
         _check_type("width", self.width, int)
         _check_type("height", self.height, int)
-        for name in ("realtime", "randomize_colors", "depth_noise"):
+        for name in ("realtime", "randomize_colors", "depth_noise", "reveal_calibration"):
             _check_type(name, getattr(self, name), bool)
         if self.show_robot is not None:
             _check_type("show_robot", self.show_robot, bool)
@@ -74,6 +81,9 @@ class WorldConfig:
                               "64x48 .. 1920x1080")  # fmt: skip
         if self.base_jitter_m < 0 or self.base_jitter_deg < 0:
             raise ConfigError("world.base_jitter_m / base_jitter_deg: must be >= 0")
+        if not 0.0 <= float(self.hand_noise_mm) <= 50.0:
+            raise ConfigError(f"world.hand_noise_mm: must be in [0, 50] mm, got "
+                              f"{self.hand_noise_mm}")  # fmt: skip
 
     @property
     def robot_visible(self) -> bool:

@@ -152,9 +152,11 @@ def deploy_calibration(path: Path | None, world: object | None) -> DeployCalibra
         return DeployCalibration(
             np.asarray(c.T_world_base), np.asarray(c.T_world_cam), np.asarray(c.T_tool0_tcp)
         )
-    if not isinstance(world, MockWorld):
-        raise ValueError("a calibration file is required when no mock world places the cameras")
-    return DeployCalibration(world.T_world_base, world.T_world_cam)
+    revealed = world.revealed if isinstance(world, MockWorld) else None
+    if revealed is None:
+        raise ValueError("a calibration file is required when no mock world places the cameras "
+                         "(none, or its [hal.world] reveal_calibration is false)")
+    return DeployCalibration(revealed.T_world_base, revealed.T_world_cam)
 
 
 @dataclass(frozen=True)
