@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 import logging
+import sys
 import time
+from pathlib import Path
 from typing import Any
 
 from console.cli import add_common, emit
@@ -30,7 +32,7 @@ def register(subparsers: Any) -> None:
     serve.add_argument("--tls", action="store_true", help="wss/https with a self-signed cert")
     serve.add_argument("--cert-dir", default=None, help="certificate folder (made if missing)")
     serve.add_argument("--static-dir", default=None,
-                       help=f"folder served over HTTP (default {WEBXR_DIST} if built)")  # fmt: skip
+                       help="folder served over HTTP (default: the packaged page)")  # fmt: skip
     serve.add_argument("--answer", action="store_true",
                        help="answer each sample with neutral feedback (no session)")  # fmt: skip
     serve.add_argument("--health-every", type=float, default=2.0, metavar="S",
@@ -53,23 +55,42 @@ def register(subparsers: Any) -> None:
     sim.set_defaults(func=cmd_sim)
 
 
+#: How to get the page when the package has none (a checkout whose build was deleted).
+BUILD_HINT = "build it: python3 hal/quest/webxr/build_page.py (needs Node), or pass --static-dir"
+
+
+def page_problem(static_dir: Path) -> str | None:
+    """Why ``static_dir`` cannot serve the WebXR page, or None when its index.html is there."""
+    if (static_dir / "index.html").is_file():
+        return None
+    hint = BUILD_HINT if static_dir == WEBXR_DIST else "point --static-dir at the page's build"
+    return f"no WebXR page: {static_dir / 'index.html'} is missing ({hint})"
+
+
 def cmd_serve(args: argparse.Namespace) -> int:
-    static = args.static_dir or (str(WEBXR_DIST) if WEBXR_DIST.is_dir() else None)
+    static = Path(args.static_dir).expanduser().resolve() if args.static_dir else WEBXR_DIST
+    missing = page_problem(static)
+    if missing:
+        print(f"armimic headset serve: warning: {missing}; serving the link only", file=sys.stderr)
     config = QuestConfig(bind=args.bind, port=args.port, token=args.token, tls=args.tls,
-                         cert_dir=args.cert_dir, static_dir=static)  # fmt: skip
+                         cert_dir=args.cert_dir,
+                         static_dir=None if missing else str(static))  # fmt: skip
     server = HeadsetServer(config, model=robot_model_json)
     server.start()
     responder = Responder(server) if args.answer else None
     if responder:
         responder.start()
-    emit(args, {"url": server.url, "page_url": server.page_url, "token": server.token,
-                "static_dir": static, "cert": str(server.cert_path or "")},
-         f"headset link {server.url}\npage       {server.page_url}\ntoken      {server.token}"
+    page_url = None if missing else server.page_url
+    emit(args, {"url": server.url, "page_url": page_url, "token": server.token,
+                "static_dir": None if missing else str(static), "page_problem": missing,
+                "cert": str(server.cert_path or "")},
+         f"headset link {server.url}\npage       {page_url or '(none: ' + str(missing) + ')'}"
+         f"\ntoken      {server.token}"
          + (f"\ncert       {server.cert_path}" if server.cert_path else ""))  # fmt: skip
-    if args.qr and not args.json:
+    if args.qr and not args.json and page_url:
         import segno  # only for the QR code
 
-        segno.make(server.page_url).terminal(compact=True)
+        segno.make(page_url).terminal(compact=True)
     t_end = None if args.seconds is None else time.monotonic() + args.seconds
     try:
         while t_end is None or time.monotonic() < t_end:
