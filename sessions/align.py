@@ -260,10 +260,11 @@ class _JpegDecoder:
 
 def _depth_decoder(max_size: int | None) -> Any:
     def decode(msg: Any) -> NDArray[np.uint16]:
-        if msg.encoding != "16UC1":
-            raise AlignmentError(f"depth encoding {msg.encoding!r}; expected 16UC1")
-        d = np.frombuffer(msg.data, dtype="<u2").reshape(msg.height, msg.width)
-        k = 1 if not max_size else -(-max(msg.height, msg.width) // max_size)
+        try:
+            d = schema.depth_array(msg)
+        except ValueError as exc:
+            raise AlignmentError(f"an episode depth image: {exc}") from exc
+        k = 1 if not max_size else -(-max(d.shape) // max_size)
         return d[::k, ::k].astype(np.uint16)
 
     return decode
@@ -274,9 +275,9 @@ def read_aligned(path: str | Path, config: AlignConfig | None = None) -> Aligned
     cfg = config or AlignConfig()
     path = Path(path)
     header = read_header(path)
-    topics = None if cfg.images else (
-        set(schema.JSON_TOPICS) | set(schema.POSE_TOPICS)
-    )  # fmt: skip
+    topics = set(schema.JSON_TOPICS) | set(schema.POSE_TOPICS)
+    if cfg.images:  # the foxglove views (scenes, cloud, log) are for viewers: not decoded here
+        topics |= {schema.EXT_COLOR, schema.EGO_COLOR, schema.EXT_DEPTH}
     streams: dict[str, _Stream] = {}
     grid_t: list[int] = []
     states: list[str] = []

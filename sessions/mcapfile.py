@@ -6,6 +6,10 @@ whichever comes first (the recorder's writer thread also checks the latter while
 ``flush_due_in_s``), and each closed chunk is handed to the OS (and fsynced when ``fsync``).
 While a file is being written its descriptor holds an exclusive ``flock``; recovery touches only
 files nobody holds (the lock dies with the process).
+
+Clocks: callers pass and get session-monotonic times [ns]; the file's ``log_time`` and
+``publish_time`` are Unix time (plus the episode's ``wall_offset_ns``, see ``LogClock``), so
+Foxglove shows the time of day. Files written before hold monotonic times there and read the same.
 """
 
 from __future__ import annotations
@@ -62,8 +66,8 @@ class EpisodeWriter:
             self._writer = Writer(self._file, chunk_size=chunk_bytes,
                                   compression=CompressionType.ZSTD)  # fmt: skip
             self._writer.start(profile="", library=f"{meta.software} (sessions.mcapfile)")
-            self._writer.add_metadata(schema.META_EPISODE, {"json": meta.to_json()})
-            self._writer.add_metadata(schema.META_CALIBRATION, {"json": calibration.to_json()})
+            self.clock = LogClock(meta.wall_offset_ns)
+            add_header_metadata(self._writer, meta, calibration, self.clock)
             self._channels: dict[str, int] = {}
             self._schemas: dict[str, int] = {}
             self._chunk_log_start: int | None = None
@@ -105,12 +109,15 @@ class EpisodeWriter:
         return cid
 
     def write(self, topic: str, log_time_ns: int, publish_time_ns: int, message: Any) -> None:
-        """Add one message: a protobuf object on foxglove topics, a dict on JSON topics."""
+        """Add one message at session-monotonic times [ns] (written on the file's clock): a
+        protobuf object on foxglove topics (its ``timestamp`` already Unix time), a dict on JSON
+        topics."""
         cid = self._channel(topic)
         data = schema.dumps(message) if isinstance(message, dict) else message.SerializeToString()
         seq = self._seq.get(cid, 0)
         self._seq[cid] = seq + 1
-        self._writer.add_message(cid, int(log_time_ns), data, int(publish_time_ns), seq)
+        self._writer.add_message(cid, self.clock.to_file(log_time_ns), data,
+                                 self.clock.to_file(publish_time_ns), seq)  # fmt: skip
         if self._chunk_log_start is None:
             self._chunk_log_start = int(log_time_ns)
             self._oldest_wall_ns = time.monotonic_ns()
@@ -137,7 +144,7 @@ class EpisodeWriter:
 
     def finish(self, summary: Summary) -> None:
         """Write the summary, indexes and footer, and close the file."""
-        self._writer.add_metadata(schema.META_SUMMARY, {"json": summary.to_json()})
+        add_summary_metadata(self._writer, summary)
         self._writer.finish()
         self.flush_and_close()
 
@@ -162,6 +169,60 @@ class EpisodeWriter:
             if keep_flushed_only:
                 with contextlib.suppress(OSError):
                     os.truncate(self.path, self.bytes_flushed)
+
+
+@dataclass(frozen=True)
+class LogClock:
+    """The clock of a file's MCAP log/publish times: file time = session monotonic + offset_ns
+    [ns]. Unix time in new files (offset = the episode's ``wall_offset_ns``); older files have
+    offset 0 and ``unix`` False (their times are the monotonic clock itself)."""
+
+    offset_ns: int = 0
+    unix: bool = True
+
+    def to_file(self, t_ns: int) -> int:
+        return int(t_ns) + self.offset_ns
+
+    def to_session(self, file_ns: int) -> int:
+        return int(file_ns) - self.offset_ns
+
+    def metadata(self) -> dict[str, str]:
+        if not self.unix:
+            return {}
+        return {schema.LOG_CLOCK_KEY: "unix", schema.LOG_OFFSET_KEY: str(self.offset_ns)}
+
+    @classmethod
+    def from_metadata(cls, record: dict[str, str]) -> LogClock:
+        if record.get(schema.LOG_CLOCK_KEY) != "unix":
+            return cls(0, unix=False)
+        return cls(int(record[schema.LOG_OFFSET_KEY]))
+
+
+def _flat(prefix: str, value: Any) -> dict[str, str]:
+    """Nested JSON as flat string keys (``a.b.0``), for Foxglove's metadata panel."""
+    if isinstance(value, dict):
+        return {k: v for key, item in value.items()
+                for k, v in _flat(f"{prefix}.{key}" if prefix else str(key), item).items()}
+    if isinstance(value, list):
+        return {prefix: json.dumps(value, separators=(",", ":"))}
+    return {prefix: "" if value is None else str(value)}
+
+
+def add_header_metadata(writer: Writer, meta: EpisodeMeta, calibration: Calibration,
+                        clock: LogClock) -> None:  # fmt: skip
+    """The episode and calibration records: the ``json`` key readers parse, the same fields as
+    flat string keys, and the log-time clock; one writer for recording and recovery."""
+    start = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(meta.start_wall_ns / 1e9))
+    writer.add_metadata(schema.META_EPISODE, {
+        "json": meta.to_json(), **_flat("", json.loads(meta.to_json())), "start_time": start,
+        **clock.metadata()})  # fmt: skip
+    writer.add_metadata(schema.META_CALIBRATION, {
+        "json": calibration.to_json(), **_flat("", calibration.to_dict())})  # fmt: skip
+
+
+def add_summary_metadata(writer: Writer, summary: Summary) -> None:
+    writer.add_metadata(schema.META_SUMMARY, {
+        "json": summary.to_json(), **_flat("", json.loads(summary.to_json()))})  # fmt: skip
 
 
 def _open_exclusive(path: Path) -> IO[bytes]:
@@ -202,10 +263,12 @@ class EpisodeHeader:
     meta: EpisodeMeta
     calibration: Calibration
     summary: Summary | None
+    clock: LogClock = LogClock(0, unix=False)
 
 
 def _header_from_metadata(path: Path, records: list[Metadata]) -> EpisodeHeader:
     by_name = {m.name: m.metadata.get("json", "") for m in records}
+    episode = next((m.metadata for m in records if m.name == schema.META_EPISODE), {})
     if schema.META_EPISODE not in by_name:
         raise EpisodeFileError(path, "not an ARMimic episode (no armimic.episode metadata)")
     try:
@@ -216,9 +279,10 @@ def _header_from_metadata(path: Path, records: list[Metadata]) -> EpisodeHeader:
             if schema.META_SUMMARY in by_name
             else None
         )
+        clock = LogClock.from_metadata(episode)
     except (ValueError, KeyError, TypeError) as exc:
         raise EpisodeFileError(path, f"episode metadata is invalid: {exc}") from exc
-    return EpisodeHeader(meta, calib, summary)
+    return EpisodeHeader(meta, calib, summary, clock)
 
 
 def read_header(path: Path) -> EpisodeHeader:
@@ -241,6 +305,8 @@ def read_header(path: Path) -> EpisodeHeader:
 
 @dataclass(frozen=True)
 class RawMessage:
+    """A decoded message; times on the session's monotonic clock [ns] whatever the file's."""
+
     topic: str
     log_time_ns: int
     publish_time_ns: int
@@ -253,6 +319,9 @@ def iter_decoded(path: Path, topics: set[str] | None = None) -> Iterator[RawMess
     try:
         with open(path, "rb") as f:
             reader = make_reader(f, decoder_factories=[decoders])
+            metadata = list(reader.iter_metadata())
+            clock = next((LogClock.from_metadata(m.metadata) for m in metadata
+                          if m.name == schema.META_EPISODE), LogClock(0, unix=False))
             for sch, ch, msg in reader.iter_messages(topics=list(topics) if topics else None):
                 if ch.message_encoding == "json":
                     data: Any = json.loads(msg.data)
@@ -261,7 +330,8 @@ def iter_decoded(path: Path, topics: set[str] | None = None) -> Iterator[RawMess
                     if decode is None:
                         raise EpisodeFileError(path, f"no decoder for channel {ch.topic}")
                     data = decode(msg.data)
-                yield RawMessage(ch.topic, msg.log_time, msg.publish_time, data)
+                yield RawMessage(ch.topic, clock.to_session(msg.log_time),
+                                 clock.to_session(msg.publish_time), data)  # fmt: skip
     except (McapError, OSError, EOFError, ValueError) as exc:
         raise EpisodeFileError(path, f"cannot read MCAP messages: {exc}") from exc
 

@@ -10,6 +10,11 @@ on disk are kept and the file is recovered. A full disk raises ``DiskFullError``
 samples kept and the free space), and so does starting an episode with less than
 ``RecorderConfig.min_free_mb`` free.
 
+Foxglove views (``sessions.scene``), built in the writer thread: the robot's capsules at every
+new q, the joint states, the hand skeleton, a downsampled cloud of the external depth frame every
+``RecorderConfig.cloud_period_s`` (what the collision environment is built from, before the
+operator's arm is cut out of it) and a ``/log`` line per event. Message stamps are Unix time.
+
 Crash loss: the writer thread closes a chunk once its oldest message is ``chunk_seconds`` old,
 also while no new sample arrives, so a SIGKILL loses at most that much written data plus the
 samples still queued (at most ``max_pending``); docs/recording.md gives the measured figure.
@@ -19,6 +24,7 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import json
 import os
 import threading
 from collections.abc import Callable
@@ -30,7 +36,7 @@ import numpy as np
 
 from hal.jpeg import encode_jpeg
 from hal.types import EgocentricImage, FloatArray, RgbdFrame
-from sessions import schema
+from sessions import scene, schema
 from sessions.episode import Calibration, EpisodeMeta, Summary, SummaryBuilder, achieved_rate_hz
 from sessions.errors import DiskFullError, RecordingError, is_disk_full
 from sessions.mcapfile import EpisodeWriter
@@ -100,7 +106,8 @@ class RecorderConfig:
     """max_pending: samples queued before new ones are dropped; chunk_seconds: a chunk reaches the
     disk once it spans this much recording time or its oldest message is this old [s] (a crash
     loses at most that plus the samples still queued); jpeg_quality: external colour JPEG
-    quality (0-100); block_when_full: wait for room instead of dropping — only for simulated
+    quality (0-100); cloud_period_s: time between two ``/ext/cloud`` point clouds [s]
+    (0: none); block_when_full: wait for room instead of dropping — only for simulated
     time (a mock world stepped as fast as possible), where no real-time loop can be stalled;
     min_free_mb: free space an episode needs
     on the recordings' filesystem to start [MiB] (default $ARMIMIC_MIN_FREE_MB, else 500)."""
@@ -108,6 +115,7 @@ class RecorderConfig:
     max_pending: int = 16
     chunk_seconds: float = 0.5
     jpeg_quality: int = 90
+    cloud_period_s: float = 1.0
     fsync: bool = True
     block_when_full: bool = False
     min_free_mb: float = field(
@@ -120,6 +128,8 @@ class RecorderConfig:
             raise ValueError(f"chunk_seconds must be in (0, 5], got {self.chunk_seconds}")
         if not (0 <= self.jpeg_quality <= 100):
             raise ValueError(f"jpeg_quality must be in [0, 100], got {self.jpeg_quality}")
+        if not self.cloud_period_s >= 0.0:
+            raise ValueError(f"cloud_period_s must be >= 0, got {self.cloud_period_s}")
         if not self.min_free_mb >= 0.0:
             raise ValueError(f"min_free_mb must be >= 0, got {self.min_free_mb}")
 
@@ -127,6 +137,24 @@ class RecorderConfig:
 EventCallback = Callable[[str, dict[str, Any]], None]
 
 
+def event_log_line(topic: str, payload: dict[str, Any]) -> tuple[str, str, bool] | None:
+    """The ``/log`` line of an event message: (source, text, is_warning); None for topics that
+    are not events."""
+    if topic == schema.FEASIBILITY:
+        if payload.get("kind") == "state":
+            to = str(payload.get("to_state"))
+            why = f" ({payload['reason']})" if payload.get("reason") else ""
+            return "feasibility", f"{payload.get('from_state')} -> {to}{why}", to == "infeasible"
+        return "feasibility", f"IK solution {payload.get('solution_index')} of " \
+                              f"{payload.get('n_solutions')}", False
+    if topic == schema.PAUSE:
+        event = payload.get("event")
+        return "pause", f"recording pause {event}: {payload.get('reason', '')}", event == "start"
+    if topic == schema.CONTROLLER:
+        return "controller", str(payload.get("event")), False
+    if topic == schema.EVENTS:
+        return "session", f"{payload.get('kind')}: {json.dumps(payload.get('data', {}))}", True
+    return None
 
 
 class Recorder:
@@ -175,14 +203,16 @@ class Recorder:
         self._closing = False
         self._paused: str | None = None
         self._last_written: dict[str, int] = {}
+        self._unix_offset = meta.wall_offset_ns
+        self._next_cloud_ns: int | None = None
         self._last_drop_event_ns = -(10**18)
         self.drops = 0
         self.submitted = 0
         self.error: RecordingError | None = None
         self._summary: Summary | None = None
         if calibration.intrinsics is not None:
-            self.event(schema.EXT_CALIBRATION, meta.t0_ns,
-                       schema.camera_calibration(meta.t0_ns, "cam_ext", calibration.intrinsics))
+            self.event(schema.EXT_CALIBRATION, meta.t0_ns, schema.camera_calibration(
+                self._unix(meta.t0_ns), "cam_ext", calibration.intrinsics))  # fmt: skip
         self._thread = threading.Thread(target=self._run, name=f"recorder-{meta.id}", daemon=True)
         self._thread.start()
 
@@ -294,8 +324,7 @@ class Recorder:
                     self._writer.flush()
                     self._note_flush()
                 else:
-                    topic, t_ns, payload = item
-                    self._write(topic, t_ns, payload, t_ns)
+                    self._write_event(*item)
             summary = self._builder.close(None)
             self._count_steps(summary)
             self._summary = summary
@@ -338,6 +367,16 @@ class Recorder:
             summary.achieved_rate_hz = achieved_rate_hz(self.meta.rate_hz, self.submitted,
                                                         self.drops)  # fmt: skip
 
+    def _unix(self, t_ns: int) -> int:
+        """Session monotonic [ns] -> Unix time [ns] (the protobuf stamps)."""
+        return int(t_ns) + self._unix_offset
+
+    def _write_event(self, topic: str, t_ns: int, payload: Any) -> None:
+        self._write(topic, t_ns, payload, t_ns)
+        line = event_log_line(topic, payload) if isinstance(payload, dict) else None
+        if line is not None:
+            self._write(schema.LOG, t_ns, scene.log(self._unix(t_ns), *line), t_ns)
+
     def _write(self, topic: str, t_ns: int, payload: Any, log_time: int) -> None:
         self._writer.write(topic, log_time, t_ns, payload)
         if isinstance(payload, dict):
@@ -365,32 +404,42 @@ class Recorder:
         for name, pose in s.poses.items():
             topic, parent, child = schema.POSES[name]
             if self._fresh(name, pose.t_ns, streams):
-                self._write(topic, pose.t_ns, schema.frame_transform(pose.t_ns, parent, child,
-                                                                     pose.T), grid)  # fmt: skip
+                self._write(topic, pose.t_ns, schema.frame_transform(
+                    self._unix(pose.t_ns), parent, child, pose.T), grid)  # fmt: skip
         if s.ext is not None and self._fresh("ext", s.ext.t_ns, streams):
             try:
                 jpeg = encode_jpeg(s.ext.color, self.config.jpeg_quality)
             except ValueError as exc:
                 raise RecordingError(str(exc)) from exc
+            unix = self._unix(s.ext.t_ns)
             self._write(schema.EXT_COLOR, s.ext.t_ns,
-                        schema.compressed_image(s.ext.t_ns, "cam_ext", jpeg), grid)
+                        schema.compressed_image(unix, "cam_ext", jpeg), grid)
             self._write(schema.EXT_DEPTH, s.ext.t_ns,
-                        schema.depth_image(s.ext.t_ns, "cam_ext", s.ext.depth), grid)
+                        schema.depth_image(unix, "cam_ext", s.ext.depth), grid)
+            self._write_cloud(s.ext, grid)
         for name, topic, img in (("ego", schema.EGO_COLOR, s.ego),
                                  ("overlay", schema.EGO_OVERLAY, s.overlay)):  # fmt: skip
             if img is not None and self._fresh(name, img.t_ns, streams):
-                self._write(topic, img.t_ns, schema.compressed_image(img.t_ns, "head", img.jpeg),
-                            grid)  # fmt: skip
+                self._write(topic, img.t_ns, schema.compressed_image(
+                    self._unix(img.t_ns), "head", img.jpeg), grid)  # fmt: skip
         if s.hand is not None and self._fresh("hand", s.hand.t_ns, streams):
             self._write(schema.HAND_JOINTS, s.hand.t_ns, {
                 "t_ns": s.hand.t_ns, "frame_id": "world", "confidence": float(s.hand.confidence),
                 "positions": _finite_or_none(s.hand.positions)}, grid)  # fmt: skip
+            self._write(schema.HAND_SCENE, s.hand.t_ns,
+                        scene.hand_scene(self._unix(s.hand.t_ns), s.hand.positions), grid)
         if s.joints is not None and self._fresh("joints", s.joints.t_ns, streams):
             from core.robot import JOINT_NAMES
 
             self._write(schema.JOINT_STATE, s.joints.t_ns, {
                 "t_ns": s.joints.t_ns, "name": list(JOINT_NAMES),
                 "position": [float(v) for v in s.joints.q], "source": s.joints.source}, grid)
+            opening = None if s.gripper is None else float(s.gripper.opening)
+            unix = self._unix(s.joints.t_ns)
+            self._write(schema.ROBOT_JOINTS, s.joints.t_ns,
+                        scene.joint_states(unix, s.joints.q, opening), grid)
+            self._write(schema.ROBOT_SCENE, s.joints.t_ns,
+                        scene.robot_scene(unix, s.joints.q, opening, s.state), grid)
         if s.gripper is not None and self._fresh("gripper", s.gripper.t_ns, streams):
             g = s.gripper
             fd = float(g.finger_distance)
@@ -400,6 +449,16 @@ class Recorder:
         step = self._builder.summary.frames
         self._write(schema.SAMPLE, grid, {"step": step, "t_ns": grid, "state": s.state,
                                           "streams": streams}, grid)  # fmt: skip
+
+
+    def _write_cloud(self, ext: RgbdFrame, grid: int) -> None:
+        """A downsampled cloud of this depth frame, every ``cloud_period_s`` of stream time."""
+        period = int(self.config.cloud_period_s * 1e9)
+        if period == 0 or (self._next_cloud_ns is not None and ext.t_ns < self._next_cloud_ns):
+            return
+        self._next_cloud_ns = ext.t_ns + period
+        self._write(schema.EXT_CLOUD, ext.t_ns, scene.depth_cloud(
+            self._unix(ext.t_ns), ext.depth, ext.intrinsics, ext.depth_scale), grid)  # fmt: skip
 
 
 def _check_pose(where: str, T: object) -> None:

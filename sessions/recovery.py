@@ -21,9 +21,9 @@ from pathlib import Path
 
 from mcap.writer import CompressionType, Writer
 
-from sessions import crashpoints, schema
+from sessions import crashpoints
 from sessions.episode import Summary, SummaryBuilder
-from sessions.mcapfile import read_partial
+from sessions.mcapfile import add_header_metadata, add_summary_metadata, read_partial
 
 RECOVERING = ".recovering"
 TRUNCATED = ".truncated"
@@ -60,8 +60,7 @@ def _rewrite(path: Path, tmp: Path, error: str) -> Summary:
     with open(tmp, "wb") as f:
         writer = Writer(f, chunk_size=4 * 2**20, compression=CompressionType.ZSTD)
         writer.start(library=f"{header.meta.software} (sessions.recovery)")
-        writer.add_metadata(schema.META_EPISODE, {"json": header.meta.to_json()})
-        writer.add_metadata(schema.META_CALIBRATION, {"json": header.calibration.to_json()})
+        add_header_metadata(writer, header.meta, header.calibration, header.clock)
         schema_ids = {s.id: writer.register_schema(s.name, s.encoding, s.data) for s in schemas}
         channel_ids = {
             c.id: writer.register_channel(c.topic, c.message_encoding,
@@ -74,14 +73,15 @@ def _rewrite(path: Path, tmp: Path, error: str) -> Summary:
                 continue
             writer.add_message(channel_ids[m.channel_id], m.log_time, m.data, m.publish_time,
                                m.sequence)  # fmt: skip
-            last_ns = m.log_time if last_ns is None else max(last_ns, m.log_time)
+            t_ns = header.clock.to_session(m.log_time)
+            last_ns = t_ns if last_ns is None else max(last_ns, t_ns)
             if m.channel_id in json_channels:
-                builder.observe(topics[m.channel_id], m.log_time, json.loads(m.data))
+                builder.observe(topics[m.channel_id], t_ns, json.loads(m.data))
         summary = builder.close(last_ns)
         summary.status = "error" if error else "recovered"
         summary.end_reason = "recovered after an unfinished recording"
         summary.error = error
-        writer.add_metadata(schema.META_SUMMARY, {"json": summary.to_json()})
+        add_summary_metadata(writer, summary)
         writer.finish()
         f.flush()
         os.fsync(f.fileno())

@@ -1,9 +1,20 @@
 """What an episode file holds: topics, frames, message schemas and their encoders.
 
-Images and poses use foxglove's well-known protobuf schemas, so Foxglove opens a recording as is;
-the rest are JSON messages on channels with a JSON schema (``jsonschema`` encoding). Every message
-carries its stream's own timestamp (``t_ns``, console monotonic clock [ns]); the MCAP ``log_time``
-is the recording-grid time of the sample it belongs to (events: their own time).
+Images, poses, joint states, the robot and hand scenes, the depth cloud and the event log use
+foxglove's well-known protobuf schemas, so Foxglove opens a recording as is (``sessions.scene``
+builds the views); the project's typed records are JSON messages on channels with a JSON schema
+(``jsonschema`` encoding) and are what ``sessions`` reads back. Every JSON message carries its
+stream's own timestamp (``t_ns``, console monotonic clock [ns]).
+
+Clocks: in new files the MCAP ``log_time``/``publish_time`` and the protobuf
+``timestamp`` fields are Unix time [ns] (session monotonic + ``wall_offset_ns``, exact in integer
+ns), marked by ``LOG_CLOCK_KEY = "unix"`` in the episode metadata; older files have the session
+monotonic clock there. ``sessions.mcapfile`` hands readers session-monotonic times for both. The
+``log_time`` is the recording-grid time of the sample a message belongs to (events: their own
+time); ``publish_time`` is the stream's own time.
+
+Depth: 16-bit PNG in ``foxglove.CompressedImage`` (lossless; older files: ``foxglove.RawImage``
+``16UC1``); :func:`depth_array` decodes both.
 """
 
 from __future__ import annotations
@@ -11,11 +22,16 @@ from __future__ import annotations
 import json
 from typing import Any
 
+import cv2
 import numpy as np
 from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+from foxglove_schemas_protobuf.JointStates_pb2 import JointStates
+from foxglove_schemas_protobuf.Log_pb2 import Log
+from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from google.protobuf.timestamp_pb2 import Timestamp
 from scipy.spatial.transform import Rotation
 
@@ -34,6 +50,11 @@ FEASIBILITY = "/feasibility"
 SAMPLE = "/armimic/sample"
 PAUSE = "/armimic/pause"
 EVENTS = "/armimic/events"
+EXT_CLOUD = "/ext/cloud"
+ROBOT_JOINTS = "/robot/joints"
+ROBOT_SCENE = "/robot/scene"
+HAND_SCENE = "/hand/scene"
+LOG = "/log"
 
 #: Pose topics: name -> (topic, parent frame, child frame).
 POSES: dict[str, tuple[str, str, str]] = {
@@ -49,13 +70,21 @@ POSE_TOPICS = {topic: name for name, (topic, _p, _c) in POSES.items()}
 META_EPISODE = "armimic.episode"
 META_CALIBRATION = "armimic.calibration"
 META_SUMMARY = "armimic.summary"
+#: Key of the episode metadata record naming the log_time clock ("unix"; absent: monotonic).
+LOG_CLOCK_KEY = "log_time_clock"
+LOG_OFFSET_KEY = "log_time_offset_ns"
 
 PROTOBUF_TOPICS: dict[str, Any] = {
     EXT_COLOR: CompressedImage,
     EGO_COLOR: CompressedImage,
     EGO_OVERLAY: CompressedImage,
-    EXT_DEPTH: RawImage,
+    EXT_DEPTH: CompressedImage,
     EXT_CALIBRATION: CameraCalibration,
+    EXT_CLOUD: PointCloud,
+    ROBOT_JOINTS: JointStates,
+    ROBOT_SCENE: SceneUpdate,
+    HAND_SCENE: SceneUpdate,
+    LOG: Log,
     **{topic: FrameTransform for topic, _p, _c in POSES.values()},
 }
 
@@ -146,14 +175,33 @@ def compressed_image(t_ns: int, frame_id: str, jpeg: bytes) -> CompressedImage:
     return CompressedImage(timestamp=stamp(t_ns), frame_id=frame_id, data=jpeg, format="jpeg")
 
 
-def depth_image(t_ns: int, frame_id: str, depth: np.ndarray) -> RawImage:
-    """16UC1 depth image (little-endian uint16; metres = value * depth_scale from metadata)."""
-    depth = np.ascontiguousarray(depth, dtype="<u2")
-    h, w = depth.shape
-    return RawImage(
-        timestamp=stamp(t_ns), frame_id=frame_id, width=w, height=h,
-        encoding="16UC1", step=2 * w, data=depth.tobytes(),
-    )  # fmt: skip
+#: 16-bit PNG at zlib level 1 with the RLE strategy: on D435-like noisy depth as small as the
+#: default strategy at half its CPU (bench/recording.py, docs/recording.md).
+_PNG = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE]
+
+
+def depth_image(unix_ns: int, frame_id: str, depth: np.ndarray) -> CompressedImage:
+    """Depth as a lossless 16-bit greyscale PNG (metres = value * depth_scale from metadata)."""
+    ok, png = cv2.imencode(".png", np.ascontiguousarray(depth, dtype=np.uint16), _PNG)
+    if not ok:
+        raise ValueError(f"depth image {np.shape(depth)} could not be PNG-encoded")
+    return CompressedImage(timestamp=stamp(unix_ns), frame_id=frame_id, data=png.tobytes(),
+                           format="png")  # fmt: skip
+
+
+def depth_array(msg: CompressedImage | RawImage) -> np.ndarray:
+    """The uint16 (H, W) depth of a message written by :func:`depth_image` or, in older files,
+    a ``16UC1`` RawImage. ValueError says what the message holds instead."""
+    if isinstance(msg, RawImage):
+        if msg.encoding != "16UC1":
+            raise ValueError(f"depth encoding {msg.encoding!r}; expected 16UC1")
+        return np.frombuffer(msg.data, dtype="<u2").reshape(msg.height, msg.width)
+    if msg.format != "png":
+        raise ValueError(f"depth image format {msg.format!r}; expected png")
+    d = cv2.imdecode(np.frombuffer(msg.data, np.uint8), cv2.IMREAD_UNCHANGED)
+    if d is None or d.dtype != np.uint16 or d.ndim != 2:
+        raise ValueError("depth image is not a 16-bit greyscale PNG")
+    return np.asarray(d, dtype=np.uint16)
 
 
 def camera_calibration(t_ns: int, frame_id: str, k: CameraIntrinsics) -> CameraCalibration:

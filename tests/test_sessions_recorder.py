@@ -36,7 +36,7 @@ def test_file_opens_with_mcap_reader_and_shows_foxglove_schemas(tmp_path):
         names = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
         meta = {m.name for m in reader.iter_metadata()}
     assert names["/ext/color"] == names["/ego/color"] == "foxglove.CompressedImage"
-    assert names["/ext/depth"] == "foxglove.RawImage"
+    assert names["/ext/depth"] == "foxglove.CompressedImage"  # 16-bit PNG
     assert names["/ext/calibration"] == "foxglove.CameraCalibration"
     assert {names[t] for t in ("/tf/head", "/tf/wrist", "/tf/tcp", "/tf/base")} == {
         "foxglove.FrameTransform"}
