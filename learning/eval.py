@@ -24,8 +24,8 @@ from hal.mock.world import MockWorld
 from hal.mock.world_config import WorldConfig
 from learning.checkpoint import PolicyBundle, load_policy
 from learning.deploy.loop import DeployConfig
+from learning.deploy.runner import deploy_calibration
 from learning.deploy.session import camera_offset, make_loop
-from learning.deploy.sources import DeployCalibration
 
 log = logging.getLogger(__name__)
 
@@ -50,13 +50,19 @@ def run_rollout(
     config: DeployConfig | None = None,
     environment_every: int = 5,
     actions: str = "auto",
+    calibrations: Path | None = None,
 ) -> Rollout:
-    """One closed-loop rollout in a fresh mock world (see the module docstring)."""
+    """One closed-loop rollout in a fresh mock world (see the module docstring). calibrations:
+    a data folder: the world then keeps its set-up to itself (``reveal_calibration = false``) and
+    the camera is placed by that folder's current ``base_cam`` calibration, as on real devices
+    (None: by the world's revealed poses)."""
     c = config or DeployConfig(synchronous=True)
     h, w = bundle.data.stored_hw  # processing resizes to this anyway; rendering larger is waste
     world = MockWorld(
-        WorldConfig(task=task, seed=seed, mode="robot", realtime=False, width=w, height=h)
+        WorldConfig(task=task, seed=seed, mode="robot", realtime=False, width=w, height=h,
+                    reveal_calibration=calibrations is None)
     )
+    calib = deploy_calibration(None, world, calibrations)
     # The policy looks at images once per chunk and the environment is rebuilt every few ticks:
     # a 10 Hz camera (still fresher than the 200 ms watchdog) halves the rendering.
     camera = MockCamera(MockCameraConfig(fps=10.0), world=world)
@@ -66,9 +72,6 @@ def run_rollout(
     try:
         if bundle.data.start_q is not None:
             robot.move_j(np.asarray(bundle.data.start_q), speed=1.0)
-        revealed = world.revealed
-        assert revealed is not None  # this world is built with the default reveal_calibration
-        calib = DeployCalibration(revealed.T_world_base, revealed.T_world_cam)
         cam = camera_offset(bundle, calib)
         cam = None if cam is None else (round(cam[0], 4), round(cam[1], 2))
         loop = make_loop(
@@ -134,14 +137,17 @@ def evaluate(
     environment_every: int = 5,
     actions: str = "auto",
     config: DeployConfig | None = None,
+    calibrations: Path | None = None,
 ) -> EvalResult:
-    """Success rate over ``rollouts`` seeded rollouts; mean_time_s over the successful ones."""
+    """Success rate over ``rollouts`` seeded rollouts; mean_time_s over the successful ones.
+    calibrations: see ``run_rollout``."""
     if rollouts < 1:
         raise ValueError(f"rollouts must be >= 1, got {rollouts}")
     bundle = load_policy(run)
     results = []
     for i in range(rollouts):
-        r = run_rollout(bundle, task, seed + i, max_time_s, config, environment_every, actions)
+        r = run_rollout(bundle, task, seed + i, max_time_s, config, environment_every, actions,
+                        calibrations)
         results.append(r)
         if on_rollout:
             on_rollout(i, r)

@@ -31,11 +31,13 @@ def session_devices(hal_config: HalConfig, *, task: str | None = None, seed: int
 
 def live_config(*, task: str, modality: str = "robot", operator: str = "",
                 data_dir: str | None = None, realtime: bool = False,
-                max_episode_s: float | None = None) -> LiveConfig:  # fmt: skip
+                max_episode_s: float | None = None,
+                no_environment: bool = False) -> LiveConfig:  # fmt: skip
     """The session settings both front ends use. realtime: a real-time loop never blocks on a
-    full recorder queue (it counts drops); a stepped one waits, so it never drops."""
+    full recorder queue (it counts drops); a stepped one waits, so it never drops.
+    no_environment: record without the depth collision check (``LiveConfig``)."""
     return LiveConfig(modality=modality, task=task, operator=operator, data_dir=data_dir,
-                      max_episode_s=max_episode_s,
+                      max_episode_s=max_episode_s, no_environment=no_environment,
                       recorder=RecorderConfig(block_when_full=not realtime))  # fmt: skip
 
 

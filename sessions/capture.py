@@ -43,14 +43,18 @@ class EpisodeCapture:
         config: RecorderConfig | None = None,
         on_event: EventCallback | None = None,
         opener: Callable[[Any], IO[bytes]] | None = None,
+        no_environment: bool = False,
+        camera_calibration: dict[str, Any] | None = None,
     ) -> EpisodeCapture:
-        """Begin an episode. t0_ns: session monotonic time [ns] of its start."""
+        """Begin an episode. t0_ns: session monotonic time [ns] of its start; no_environment
+        and camera_calibration: see ``EpisodeMeta``."""
         wall = time.time_ns()
         meta = EpisodeMeta(
             id=new_episode_id(task, wall), task=task, modality=modality, operator=operator,
             collection_set=collection_set, start_wall_ns=wall, t0_ns=int(t0_ns),
             wall_offset_ns=wall - int(t0_ns), rate_hz=rate_hz, world=dict(world or {}),
-            devices=dict(devices or {}),
+            devices=dict(devices or {}), no_environment=no_environment,
+            camera_calibration=dict(camera_calibration or {}),
         )  # fmt: skip
         path = store.begin(meta, calibration)
         try:

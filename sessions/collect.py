@@ -12,7 +12,7 @@ from hal.config import load_hal_config
 from hal.factory import Devices
 from sessions.builder import live_config, session_devices
 from sessions.episode import MODALITIES, check_choice
-from sessions.errors import RecordingError
+from sessions.errors import RecordingError, RecordingRefusedError
 from sessions.live import LiveSession
 from sessions.store import EpisodeRecord, EpisodeStore
 
@@ -39,12 +39,15 @@ def record_episodes(
     operator: str = "",
     images: bool = True,
     max_episode_s: float = 120.0,
+    no_environment: bool = False,
     progress: Callable[[int, CollectResult], None] | None = None,
 ) -> list[CollectResult]:
     """Record ``n`` episodes of ``task``; episode i uses world seed ``seed + i`` (mock world).
 
     images: record egocentric images (the mock renders them slowly; off for quick replay sets).
     Stepped (simulated-time) recording never drops samples; realtime recording may (counted).
+    no_environment: record without the depth collision check; without it a ``robot`` session
+    with no camera calibration raises ``RecordingRefusedError`` (nothing recorded).
     """
     check_choice("modality", modality, MODALITIES)
     if n < 1:
@@ -58,7 +61,7 @@ def record_episodes(
     try:
         for i in range(n):
             results.append(_one(devices, store, task, modality, seed + i, realtime, operator,
-                                max_episode_s))  # fmt: skip
+                                max_episode_s, no_environment))  # fmt: skip
             if progress is not None:
                 progress(i, results[-1])
     finally:
@@ -89,13 +92,14 @@ def reset_mock_episode(devices: Devices, seed: int) -> None:
 
 
 def _one(devices: Devices, store: EpisodeStore, task: str, modality: str, seed: int,
-         realtime: bool, operator: str, max_episode_s: float) -> CollectResult:  # fmt: skip
+         realtime: bool, operator: str, max_episode_s: float,
+         no_environment: bool) -> CollectResult:  # fmt: skip
     world = devices.world
     if world is not None:
         reset_mock_episode(devices, seed)
     config = live_config(task=task, modality=modality, operator=operator,
                          data_dir=str(store.root), realtime=realtime,
-                         max_episode_s=max_episode_s)  # fmt: skip
+                         max_episode_s=max_episode_s, no_environment=no_environment)  # fmt: skip
     session = LiveSession(devices, config, store=store)
     limit_s = max_episode_s + 30.0
     t0 = time.monotonic()
@@ -109,12 +113,15 @@ def _one(devices: Devices, store: EpisodeStore, task: str, modality: str, seed: 
         session.stop()
     else:
         deadline = session.clock() + int(limit_s * 1e9)
-        while not session.finished and session.clock() < deadline:
+        while not session.finished and not session.errors and session.clock() < deadline:
             session.tick()
             if world is not None and world.operator.done and session.capture is None:
                 break
     session.stop_recording(reason="collection ended")
     if not session.finished:
+        refusal = session.recording_refusal()
+        if refusal is not None:
+            raise RecordingRefusedError(refusal)
         error = session.status().error
         if error is not None:
             raise RecordingError(error)

@@ -49,7 +49,10 @@ def software_version() -> str:
 @dataclass(frozen=True)
 class EpisodeMeta:
     """Identity of an episode. world: the mock world's config (task, seed, ...) so replay can
-    rebuild the scene; empty for real hardware. rate_hz: recording grid rate [Hz]."""
+    rebuild the scene; empty for real hardware. rate_hz: recording grid rate [Hz].
+    no_environment: recorded without the depth collision check (``armimic record
+    --no-environment``; False in files older than the field). camera_calibration: where the
+    camera pose came from (``sessions.anchor.CameraAnchor.to_dict``; empty when unknown)."""
 
     id: str
     task: str
@@ -64,6 +67,8 @@ class EpisodeMeta:
     devices: dict[str, str] = field(default_factory=dict)
     software: str = field(default_factory=software_version)
     format_version: int = FORMAT_VERSION
+    no_environment: bool = False
+    camera_calibration: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         check_choice("modality", self.modality, MODALITIES)

@@ -34,6 +34,16 @@ class RecordingError(SessionsError):
     """The recorder stopped (write error, full disk); what was written before is kept."""
 
 
+class CalibrationMissingError(SessionsError):
+    """A step needs a calibration that is not stored (or not usable); the message names the
+    ``armimic calibrate`` command to run."""
+
+
+class RecordingRefusedError(CalibrationMissingError, RecordingError):
+    """A ``robot`` recording would have no depth collision check (no camera calibration); the
+    message names the command to run, or ``--no-environment``. Nothing was recorded."""
+
+
 class DiskFullError(RecordingError):
     """The disk holding an episode is full (or below the configured minimum before it starts).
 

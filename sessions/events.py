@@ -116,6 +116,31 @@ class SamplesDropped(SessionEvent):
 
 
 @dataclass(frozen=True, slots=True)
+class RecordingRefused(SessionEvent):
+    """Y was pressed but the recording may not start; message says why and what to run."""
+
+    message: str
+
+
+@dataclass(frozen=True, slots=True)
+class CameraAnchored(SessionEvent):
+    """The session found its camera pose during the session (``source``: ``board``, a
+    re-anchor); residual_mm: its residual [mm] (None: not measured)."""
+
+    source: str
+    residual_mm: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class CalibrationDrift(SessionEvent):
+    """A board re-anchor disagrees with the camera pose in use: by distance_mm [mm] and
+    angle_deg [deg], above ``sessions.anchor.DRIFT_MM`` / ``DRIFT_DEG``. Recalibrate."""
+
+    distance_mm: float
+    angle_deg: float
+
+
+@dataclass(frozen=True, slots=True)
 class SessionFailed(SessionEvent):
     """A device or input error in the real-time loop; the loop goes on."""
 

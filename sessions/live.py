@@ -14,9 +14,14 @@ processes one sample, as fast as the CPU allows) or in real time in a thread (``
 ``stop()``). Front ends read ``status()`` (a frozen snapshot), subscribe to ``events`` (one
 dataclass per kind, ``sessions.events``) and add controller input with ``inject_controller``.
 
-With a simulated world (``hal.base.SimWorld``) its truth is the calibration: each world the
-session sees (a new ``generation`` after a restart) brings its own base and camera, and the
-session starts afresh on it (world frame, tracker, recording grid), as a new session would.
+With a simulated world that reveals its set-up (``hal.base.SimWorld.revealed``) its truth is the
+calibration: each world the session sees (a new ``generation`` after a restart) brings its own
+base and camera, and the session starts afresh on it (world frame, tracker, recording grid), as a
+new session would. Otherwise (real devices, or a world that hides its truth) the camera comes from
+the stored calibration or a board re-anchor, the base from its placement relative to the camera,
+the table plane from the board on the table (``sessions.anchor``); without a camera pose a
+``robot`` session refuses to record unless ``no_environment`` says to go without the depth
+collision check.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -32,7 +38,7 @@ import numpy as np
 
 from core.kinematics import fk
 from core.poses import invert
-from hal.base import SimWorld
+from hal.base import RevealedPoses, SimWorld
 from hal.errors import DeviceError, DeviceTimeoutError
 from hal.factory import Devices
 from hal.types import (
@@ -48,17 +54,34 @@ from hal.types import (
     RecordingState,
     RgbdFrame,
 )
-from sessions.base_calibration import load_base, save_base
+from sessions.anchor import (
+    CALIBRATE_CAMERA,
+    DEFAULT_CAMERA,
+    CameraAnchor,
+    board_in_camera,
+    is_drift,
+    migrate_track_base,
+    pose_difference,
+    reanchor_from_board,
+    save_cam_base,
+    stored_cam_base,
+    stored_camera,
+    table_z_in_base,
+)
+from sessions.base_calibration import load_base
 from sessions.capture import EpisodeCapture
 from sessions.controls import ControllerEdges, ControllerInjection, Gestures
 from sessions.episode import MODALITIES, Calibration, achieved_rate_hz, check_choice
-from sessions.errors import RecordingError
+from sessions.errors import RecordingError, RecordingRefusedError
 from sessions.events import (
     BaseMoved,
+    CalibrationDrift,
+    CameraAnchored,
     EventBus,
     LinkChanged,
     RecorderFailed,
     RecordingPaused,
+    RecordingRefused,
     RecordingResumed,
     RecordingStarted,
     RecordingStopped,
@@ -91,10 +114,15 @@ class LiveConfig:
 
     modality: robot | hand | teleop | rollout. rate_hz: recording grid [Hz]. T_wrist_tcp: TCP
     target in the wrist frame (None: the default hand-to-gripper offset). T_track_cam: external
-    camera (optical frame) in the headset's tracking frame (None: each simulated world's, else
-    unknown: no environment model). T_track_base: robot base for the whole session (None: each
-    simulated world's, else the collection set's stored calibration, else 0.5 m ahead of the
-    first head pose on the table).
+    camera (optical frame) in the headset's tracking frame (None: a simulated world's revealed
+    one, else the stored ``track_cam`` calibration of ``camera``, else a board re-anchor once the
+    board is seen by both cameras; see ``sessions.anchor``). T_track_base: robot base for the
+    whole session (None: a simulated world's revealed one, else the stored placement relative to
+    the camera, else 0.5 m ahead of the first head pose). camera: the external camera's name in
+    the calibrations. no_environment: record without the depth collision check (stored in each
+    episode); without it a ``robot`` session with no camera pose refuses to record.
+    reanchor_period_s: how often the board is looked for in both cameras [s] (re-anchoring a
+    session without a camera pose, and checking a stored one for drift).
     sim_dt_s: world step of one ``tick`` [s]; camera_period_s: how often ``tick`` reads the camera
     [s]; stale_s: link stale after this long without a sample [s]; jog_speed [m/s] and
     jog_yaw_rate [rad/s] at full joystick; max_episode_s: stop a recording after this long;
@@ -128,11 +156,14 @@ class LiveConfig:
     environment_margin_m: float = 0.0
     scene_prior: bool = True
     table_z_m: float | None = None
+    camera: str = DEFAULT_CAMERA
+    no_environment: bool = False
+    reanchor_period_s: float = 5.0
     recorder: RecorderConfig = field(default_factory=RecorderConfig)
 
     def __post_init__(self) -> None:
         check_choice("modality", self.modality, MODALITIES)
-        for name in ("rate_hz", "sim_dt_s", "camera_period_s", "stale_s"):
+        for name in ("rate_hz", "sim_dt_s", "camera_period_s", "stale_s", "reanchor_period_s"):
             if not float(getattr(self, name)) > 0.0:
                 raise ValueError(f"LiveConfig.{name} must be > 0, got {getattr(self, name)}")
         for name in ("T_wrist_tcp", "T_track_cam", "T_track_base"):
@@ -176,7 +207,11 @@ class SessionStatus:
     None; T_world_base / T_world_cam [m]: the calibration now (None until the world frame is
     set); episodes: episodes finished in this session; error: the last failure of the real-time
     loop or the recorder (None: none); frame: the last camera frame; camera_frames: distinct
-    camera frames read so far; running: the real-time thread is alive."""
+    camera frames read so far; running: the real-time thread is alive. calibration: where the
+    camera pose came from (None: unknown); calibration_text: that in one line for the UI
+    ("calibration: touch 4.1 mm, 2 h ago"); drift: the last board re-anchor's disagreement with
+    the camera pose in use [mm, deg] when above ``sessions.anchor.DRIFT_MM`` / ``DRIFT_DEG``;
+    environment_off: why the depth collision check is off (None: on)."""
 
     t_ns: int
     state: str
@@ -192,6 +227,10 @@ class SessionStatus:
     frame: RgbdFrame | None
     camera_frames: int
     running: bool
+    calibration: CameraAnchor | None = None
+    calibration_text: str = "calibration: none"
+    drift: tuple[float, float] | None = None
+    environment_off: str | None = None
 
 
 def _recorder_payload(ev: FeasibilityEvent) -> dict[str, object]:
@@ -233,17 +272,18 @@ class LiveSession:
 
     # ---- set-up ----------------------------------------------------------------------------
     def _begin_world(self) -> None:
-        """Everything that belongs to one set-up: world frame, base, camera, tracker, grid."""
+        """Everything that belongs to one set-up: world frame, camera, base, tracker, grid."""
         world = self.world
         self._world_generation = None if world is None else world.generation
-        self.tracker: Tracker = make_tracker(self.config.modality, self.config.gripper_close_m,
-                                             self.config.gripper_open_m,
-                                             self.config.environment_margin_m,
-                                             self.config.scene_prior, self._table_z())  # fmt: skip
         self._edges = ControllerEdges()
         self._T_world_track: FloatArray | None = None
+        self._anchor = self._initial_anchor()
+        self._T_track_cam = None if self._anchor is None else self._anchor.T_track_cam
+        self._drift: tuple[float, float] | None = None
+        self._next_reanchor_ns: int | None = None
         self._T_track_base = self._initial_base()
-        self._T_track_cam = self._initial_camera()
+        self._base_unsaved = False
+        self.tracker: Tracker = self._make_tracker()
         self._T_wrist_tcp = self._initial_wrist_tcp()
         self._last_sample: HeadsetSample | None = None
         self._last_result: TrackResult | None = None
@@ -253,6 +293,11 @@ class LiveSession:
         self._missed_steps = 0
         self._stale = False
         self._last_t_ns = 0
+
+    def _make_tracker(self) -> Tracker:
+        c = self.config
+        return make_tracker(c.modality, c.gripper_close_m, c.gripper_open_m,
+                            c.environment_margin_m, c.scene_prior, self._table_z())  # fmt: skip
 
     def _follow_world(self) -> None:
         """Start afresh when the simulated world restarted (ending an episode recorded in the
@@ -264,32 +309,57 @@ class LiveSession:
         self._begin_world()
         self.events.publish(WorldRestarted(self.clock(), world.seed))
 
+    def _revealed_world(self) -> RevealedPoses | None:
+        return None if self.world is None else self.world.revealed
+
     def _table_z(self) -> float | None:
-        """Table top z in the base frame [m]: configured, else the simulated world's (its table
-        top is z = 0 of its frame, the base stands level on it), else None."""
+        """Table top z in the base frame [m]: configured, else the simulated world's revealed
+        one (its table top is z = 0 of its frame, the base stands level on it), else the board's
+        plane seen by the camera now (it lies on the table), else None."""
         if self.config.table_z_m is not None:
             return float(self.config.table_z_m)
-        revealed = None if self.world is None else self.world.revealed
-        return None if revealed is None else -float(revealed.T_world_base[2, 3])
+        revealed = self._revealed_world()
+        if revealed is not None:
+            return -float(revealed.T_world_base[2, 3])
+        if self._T_track_cam is None or self._T_track_base is None:
+            return None
+        board = board_in_camera(self.devices.camera)
+        if board is None:
+            return None
+        return table_z_in_base(board.T_cam_board, invert(self._T_track_cam) @ self._T_track_base)
 
     def _initial_base(self) -> FloatArray | None:
+        """Robot base in the tracking frame [m]: configured, else revealed, else the stored
+        placement relative to the camera (``sessions.anchor.stored_cam_base``, the old
+        ``T_track_base`` file of the set converted once), else None (placed at the first
+        sample). Without a camera pose only the old file can place it."""
         if self.config.T_track_base is not None:
             return np.asarray(self.config.T_track_base, dtype=np.float64)
-        revealed = None if self.world is None else self.world.revealed
+        revealed = self._revealed_world()
         if revealed is not None:
             return np.array(revealed.T_world_base, dtype=np.float64)
-        return load_base(self.root, self.config.collection_set)
+        T_track_cam = self._T_track_cam
+        if T_track_cam is None:
+            return load_base(self.root, self.config.collection_set)
+        T_cam_base = stored_cam_base(self.root, self.config.camera)
+        if T_cam_base is None:
+            T_cam_base = migrate_track_base(self.root, self.config.collection_set,
+                                            self.config.camera, T_track_cam)  # fmt: skip
+        return None if T_cam_base is None else T_track_cam @ T_cam_base
 
     def _initial_wrist_tcp(self) -> FloatArray:
         if self.config.T_wrist_tcp is not None:
             return np.asarray(self.config.T_wrist_tcp, dtype=np.float64)
         return self.tracker.default_wrist_tcp()
 
-    def _initial_camera(self) -> FloatArray | None:
+    def _initial_anchor(self) -> CameraAnchor | None:
+        """The camera pose at the start (``LiveConfig.T_track_cam`` docstring)."""
         if self.config.T_track_cam is not None:
-            return np.asarray(self.config.T_track_cam, dtype=np.float64)
-        revealed = None if self.world is None else self.world.revealed
-        return None if revealed is None else np.array(revealed.T_world_cam, dtype=np.float64)
+            return CameraAnchor("config", np.asarray(self.config.T_track_cam, dtype=np.float64))
+        revealed = self._revealed_world()
+        if revealed is not None:
+            return CameraAnchor("revealed", np.array(revealed.T_world_cam, dtype=np.float64))
+        return stored_camera(self.root, self.config.camera)
 
     @property
     def T_world_base(self) -> FloatArray | None:
@@ -337,7 +407,45 @@ class LiveSession:
                 episodes=len(self.finished), error=self.errors[-1] if self.errors else None,
                 frame=self._frame, camera_frames=self._camera_frames,
                 running=self._thread is not None and self._thread.is_alive(),
+                calibration=self._anchor, calibration_text=self._calibration_text(),
+                drift=self._drift, environment_off=self.environment_off(),
             )  # fmt: skip
+
+    def _calibration_text(self) -> str:
+        a = self._anchor
+        if a is None:
+            return f"calibration: none (run `{CALIBRATE_CAMERA}`)"
+        text = a.text(time.time())
+        if self._drift is not None:
+            text += f"; DRIFT {self._drift[0]:.0f} mm / {self._drift[1]:.1f} deg from the board"
+        return text
+
+    def environment_off(self) -> str | None:
+        """Why the depth collision check is off now (None: it is on)."""
+        if self.config.modality != "robot":
+            return f"{self.config.modality} modality: no virtual robot to check"
+        if self.config.no_environment:
+            return "off by request (--no-environment)"
+        if self.devices.camera is None:
+            return "no external camera configured"
+        if self._T_track_cam is None:
+            return f"no calibration of camera {self.config.camera!r}"
+        return None
+
+    def _recorded_without_check(self) -> bool:
+        return self.config.modality == "robot" and self.environment_off() is not None
+
+    def recording_refusal(self) -> str | None:
+        """Why a recording would be refused now (None: it may start): a ``robot`` session with
+        an external camera records only with the depth collision check on, unless
+        ``no_environment`` says not (without a camera there is no check to lose: the episode's
+        ``no_environment`` says it was off)."""
+        off = self.environment_off()
+        if (off is None or self.config.modality != "robot" or self.config.no_environment
+                or self.devices.camera is None):  # fmt: skip
+            return None
+        return (f"cannot record: {off}, so the depth collision check would be off; run "
+                f"`{CALIBRATE_CAMERA}` (or record with --no-environment to go without it)")
 
     def _recording_status(self) -> RecordingStatus | None:
         cap = self.capture
@@ -417,7 +525,7 @@ class LiveSession:
             self._failures_reported.add(message)
         self._fail(message, RecorderFailed)
 
-    def _fail(self, message: str, kind: type[RecorderFailed] | type[SessionFailed]) -> None:
+    def _fail(self, message: str, kind: type[RecorderFailed | SessionFailed | RecordingRefused]) -> None:  # noqa: E501
         self.errors.append(message)
         self.events.publish(kind(self.clock(), message))
 
@@ -451,6 +559,7 @@ class LiveSession:
             ego = self.devices.headset.read_image()
             if ego is not None:
                 self._ego = ego
+                self._reanchor(t)
             recorded = self._record(t, sample, result)
             feedback = self._feedback(result)
             self._last_feedback = feedback
@@ -478,8 +587,10 @@ class LiveSession:
                         "n_solutions": result.n_solutions})  # fmt: skip
         if g.jog is not None and self.capture is None and self._T_world_track is not None:
             self._jog(g, t)
+        elif self._base_unsaved:  # the grip was let go: the placement is done
+            self._save_base()
         if g.start_recording:
-            self.start_recording(t)
+            self._start_from_gesture(t)
         if g.stop_recording:
             self.stop_recording(t, reason="operator pressed X")
         if self.capture is not None and (g.start_recording or g.stop_recording
@@ -501,9 +612,58 @@ class LiveSession:
         Rz = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0, 0, 1.0]])
         T_wb[:3, :3] = Rz @ T_wb[:3, :3]
         self._T_track_base = invert(self._T_world_track) @ T_wb
-        save_base(self.root, self.config.collection_set, self._T_track_base)
+        self._base_unsaved = True
         self.tracker.base_moved()
         self.events.publish(BaseMoved(t_ns, T_wb))
+
+    def _save_base(self) -> None:
+        """Store the jogged base relative to the camera (``cam_base``), so it survives a new
+        headset session; without a camera pose it cannot be, and is kept for this session."""
+        self._base_unsaved = False
+        if self._T_track_cam is not None and self._T_track_base is not None:
+            save_cam_base(self.root, self.config.camera,
+                          invert(self._T_track_cam) @ self._T_track_base)  # fmt: skip
+
+    def _start_from_gesture(self, t_ns: int) -> None:
+        """Y pressed: start, or publish why not (the loop goes on)."""
+        try:
+            self.start_recording(t_ns)
+        except RecordingRefusedError as exc:
+            self._fail(str(exc), RecordingRefused)
+
+    def _reanchor(self, t_ns: int) -> None:
+        """Look for the board in both cameras every ``reanchor_period_s``: it places a camera
+        with no pose yet, and checks a stored one for drift (``CalibrationDrift``)."""
+        ego, frame, anchor = self._ego, self._frame, self._anchor
+        if anchor is not None and anchor.source in ("config", "revealed"):
+            return
+        if (frame is None or ego is None or ego.T_head is None or ego.intrinsics is None
+                or ego.T_head_cam is None):  # fmt: skip
+            return
+        if self._next_reanchor_ns is not None and t_ns < self._next_reanchor_ns:
+            return
+        self._next_reanchor_ns = t_ns + int(self.config.reanchor_period_s * 1e9)
+        found = reanchor_from_board([frame], [ego], time.time())
+        if found is None:
+            return
+        if anchor is None:
+            self._anchored(found, t_ns)
+        elif is_drift(anchor.T_track_cam, found.T_track_cam):
+            self._drift = pose_difference(anchor.T_track_cam, found.T_track_cam)
+            self.events.publish(CalibrationDrift(t_ns, *self._drift))
+        else:
+            self._drift = None
+
+    def _anchored(self, anchor: CameraAnchor, t_ns: int) -> None:
+        """The first camera pose of this set-up: the base placed relative to the camera and the
+        table plane follow (before a recording only; one in progress keeps its set-up)."""
+        self._anchor, self._T_track_cam = anchor, anchor.T_track_cam
+        if self.capture is None:
+            base = self._initial_base()
+            if base is not None:
+                self._T_track_base = base
+            self.tracker = self._make_tracker()
+        self.events.publish(CameraAnchored(t_ns, anchor.source, anchor.residual_mm))
 
     def _track(self, sample: HeadsetSample) -> TrackResult:
         W = self._T_world_track
@@ -548,7 +708,7 @@ class LiveSession:
 
     def _refresh_environment(self, frame: RgbdFrame) -> None:
         T_world_cam, T_world_base = self.T_world_cam, self.T_world_base
-        if T_world_cam is None or T_world_base is None or self.config.modality != "robot":
+        if T_world_cam is None or T_world_base is None or self.environment_off() is not None:
             return
         exclude, held = [], []
         s, r = self._last_sample, self._last_result
@@ -580,11 +740,17 @@ class LiveSession:
                         operator: str | None = None) -> EpisodeCapture:  # fmt: skip
         """Begin an episode now (Y); a no-op returning the current one when already recording.
         operator: who takes it (None: ``config.operator``). Raises RecordingError (e.g.
-        ``DiskFullError``) when the recorder cannot start."""
+        ``DiskFullError``) when the recorder cannot start, RecordingRefusedError when the
+        depth collision check would be off (``recording_refusal``)."""
         with self._lock:
             self._follow_world()
             if self.capture is not None:
                 return self.capture
+            refusal = self.recording_refusal()
+            if refusal is not None:
+                raise RecordingRefusedError(refusal)
+            if self._base_unsaved:
+                self._save_base()
             t = int(t_ns if t_ns is not None else self.clock())
             self.capture = EpisodeCapture.open(
                 self.store, task=self.config.task, modality=self.config.modality,
@@ -593,7 +759,8 @@ class LiveSession:
                 collection_set=self.config.collection_set, rate_hz=self.config.rate_hz,
                 world={} if self.world is None else self.world.describe(),
                 devices=self._device_names(), config=self.config.recorder,
-                on_event=self._on_recorder_event,
+                on_event=self._on_recorder_event, no_environment=self._recorded_without_check(),
+                camera_calibration={} if self._anchor is None else self._anchor.to_dict(),
             )  # fmt: skip
             self._next_grid_ns = t
             self._missed_steps = 0

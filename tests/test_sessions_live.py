@@ -20,7 +20,7 @@ from hal.mock.hand import T_WRIST_PINCH
 from hal.types import ControllerState, Feedback, HeadsetSample
 from sessions import schema
 from sessions.align import AlignConfig, read_aligned
-from sessions.base_calibration import load_base
+from sessions.calibrations import current
 from sessions.events import (
     BaseMoved,
     EventBus,
@@ -87,13 +87,15 @@ class FakeHeadset(HeadsetLink):
 class Script:
     """Drives a LiveSession with synthetic samples on a synthetic clock."""
 
-    def __init__(self, tmp_path, modality: str = "robot", stale_s: float = 0.15) -> None:
+    def __init__(self, tmp_path, modality: str = "robot", stale_s: float = 0.15,
+                 T_track_cam: np.ndarray | None = None) -> None:  # fmt: skip
         self.t = 1_000_000_000
         self.seq = 0
         self.headset = FakeHeadset()
         self.session = LiveSession(Devices(self.headset), LiveConfig(
             modality=modality, data_dir=str(tmp_path), T_track_base=T_TRACK_BASE,
-            stale_s=stale_s, recorder=RecorderConfig(block_when_full=True, fsync=False)),
+            T_track_cam=T_track_cam, stale_s=stale_s,
+            recorder=RecorderConfig(block_when_full=True, fsync=False)),
             clock=lambda: self.t)  # fmt: skip
         self.events = self.session.events.subscribe()
 
@@ -195,7 +197,9 @@ def test_hand_lost_pauses_hand_only_recording(tmp_path):
 
 
 def test_trigger_cycles_solutions_and_grip_joystick_moves_the_base(tmp_path):
-    s = Script(tmp_path)
+    T_track_cam = np.eye(4)
+    T_track_cam[:3, 3] = (1.0, 0.2, 0.3)
+    s = Script(tmp_path, T_track_cam=T_track_cam)
     home = tcp(0.30, 0.10, 0.20)
     s.run(0.3, home)
     first = s.headset.feedback[-1].solution_index
@@ -207,8 +211,11 @@ def test_trigger_cycles_solutions_and_grip_joystick_moves_the_base(tmp_path):
     s.run(0.5, home, grip=1.0, joystick=(0.0, 1.0))   # forward for 0.5 s at 0.1 m/s
     moved = s.session.T_world_base[:3, 3] - before[:3, 3]
     assert moved[0] == pytest.approx(0.05, abs=0.01) and abs(moved[1]) < 1e-9
-    stored = load_base(tmp_path, "default")
-    np.testing.assert_allclose(stored, s.session._T_track_base)
+    assert current(tmp_path, "cam_base") is None       # saved once the grip is let go
+    s.run(0.05, home)
+    stored = current(tmp_path, "cam_base")              # relative to the camera
+    assert stored is not None and stored.method == "joystick"
+    np.testing.assert_allclose(T_track_cam @ stored.T, s.session._T_track_base, atol=1e-9)
     kinds = {type(e) for e in s.drain()}
     assert {SolutionChanged, BaseMoved} <= kinds
 

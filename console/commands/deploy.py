@@ -52,6 +52,7 @@ def run(args: argparse.Namespace) -> int:
         home=args.home,
         table_z=args.table_z,
         workspace=args.workspace,
+        data_dir=data_dir(args.data_dir),
     )
     outcome = DeploymentRun(request).run()
     emit(args, outcome.to_dict(), f"deploy: {outcome.text}")

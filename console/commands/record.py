@@ -32,6 +32,7 @@ def cmd_record(args: argparse.Namespace) -> int:
             args.task, args.episodes, hal_config=args.hal, realtime=args.realtime,
             modality=args.modality, seed=args.seed, data_dir=args.data_dir,
             operator=args.operator, images=not args.no_ego, progress=progress,
+            no_environment=args.no_environment,
         )  # fmt: skip
     except RecordingError as exc:  # a full disk: one JSON error under --json (else `guarded`)
         if not args.json:
@@ -57,6 +58,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--no-ego",
         action="store_true",
         help="skip egocentric images (the mock renders them slowly)",
+    )
+    p.add_argument(
+        "--no-environment",
+        action="store_true",
+        help="record without the depth collision check (no camera calibration; stored in each "
+        "episode). Without it a robot session with no calibration refuses to record",
     )
     add_common(p)
     p.set_defaults(func=cmd_record)

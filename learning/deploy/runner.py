@@ -49,7 +49,9 @@ class DeployRequest:
     the training data's start configuration first; table_z [m]: the table plane in the robot base
     frame that no link may go below (None: none, an arm on a pedestal); workspace: (min, max)
     corners [m] of a box in the base frame every link must stay inside (None: no box). Both are
-    hard limits of the safety gate (``core.safety.SafetyConfig``)."""
+    hard limits of the safety gate (``core.safety.SafetyConfig``). data_dir: the data folder
+    whose current ``base_cam`` calibration places the camera when no file is given and no mock
+    world reveals its set-up (None: ``sessions.paths.data_dir``'s default)."""
 
     checkpoint: Path
     robot: str | None = None
@@ -61,6 +63,7 @@ class DeployRequest:
     home: bool = True
     table_z: float | None = 0.0
     workspace: tuple[Vec3, Vec3] | None = None
+    data_dir: Path | None = None
 
     def safety(self, dt: float) -> SafetyConfig:
         """The gate's limits for a loop of period dt [s]."""
@@ -137,13 +140,17 @@ class Deployment(Protocol):
         ...
 
 
-def deploy_calibration(path: Path | None, world: object | None) -> DeployCalibration:
-    """Camera/robot placement: a recorded calibration JSON, else the mock world's."""
+def deploy_calibration(path: Path | None, world: object | None,
+                       root: Path | None = None) -> DeployCalibration:  # fmt: skip
+    """Camera/robot placement: a recorded calibration JSON, else the mock world's revealed
+    set-up, else the current ``base_cam`` calibration of the data folder ``root``
+    (``placement_from_calibrations``)."""
     import numpy as np
 
     from hal.mock.world import MockWorld
     from learning.deploy.sources import DeployCalibration
     from sessions.episode import Calibration
+    from sessions.paths import data_dir
 
     if path is not None:
         c = Calibration.from_dict(json.loads(Path(path).read_text()))
@@ -153,10 +160,29 @@ def deploy_calibration(path: Path | None, world: object | None) -> DeployCalibra
             np.asarray(c.T_world_base), np.asarray(c.T_world_cam), np.asarray(c.T_tool0_tcp)
         )
     revealed = world.revealed if isinstance(world, MockWorld) else None
-    if revealed is None:
-        raise ValueError("a calibration file is required when no mock world places the cameras "
-                         "(none, or its [hal.world] reveal_calibration is false)")
-    return DeployCalibration(revealed.T_world_base, revealed.T_world_cam)
+    if revealed is not None:
+        return DeployCalibration(revealed.T_world_base, revealed.T_world_cam)
+    return placement_from_calibrations(data_dir(root))
+
+
+def placement_from_calibrations(root: Path, camera: str = "camera") -> DeployCalibration:
+    """The camera in the robot base frame from the current ``base_cam`` calibration of
+    ``camera`` under ``root`` (the deployment's world frame is the base: T_world_base = I).
+    Raises CalibrationMissingError naming ``armimic calibrate robot`` when there is none, or
+    when ``sessions.calibrations.check`` finds it unusable: the arm is not armed."""
+    import numpy as np
+
+    from learning.deploy.sources import DeployCalibration
+    from sessions.calibrations import current
+    from sessions.errors import CalibrationMissingError
+
+    cal = current(root, "base_cam", camera)
+    if cal is None:
+        raise CalibrationMissingError(
+            f"no robot calibration (base_cam) of camera {camera!r} in {root / 'calibration'}: "
+            "the camera's pose relative to the robot base is unknown, so the arm is not armed; "
+            "run `armimic calibrate robot --method touch|handeye` (or pass --calibration FILE)")
+    return DeployCalibration(np.eye(4), np.asarray(cal.T, dtype=np.float64))
 
 
 @dataclass(frozen=True)
@@ -250,7 +276,7 @@ class DeploymentRun:
         if r.home and bundle.data.start_q is not None:
             devices.robot.move_j(np.asarray(bundle.data.start_q), speed=0.5)
         config = DeployConfig(ensemble_m=r.ensemble_m, synchronous=world is not None)
-        calibration = deploy_calibration(r.calibration, devices.world)
+        calibration = deploy_calibration(r.calibration, devices.world, r.data_dir)
         gate = make_gate(r.safety(config.dt), on_refusal=self._on_refusal)
         loop = self._loop = make_loop(
             bundle, devices.robot, devices.camera, devices.headset, calibration, clock, config,
