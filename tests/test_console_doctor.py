@@ -2,15 +2,15 @@
 
 from __future__ import annotations
 
-import json
 import socket
+import time
 from pathlib import Path
 
 import numpy as np
 
 from console.cli import main
 from console.commands.doctor import Check, TickWork, check_machine, run_checks, summary_line
-from sessions.episode import Calibration
+from sessions.calibrations import MAX_AGE_DAYS, CalibrationFile, save_calibration
 
 
 def test_mock_world_passes(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
@@ -39,20 +39,45 @@ def test_a_machine_too_slow_or_too_busy_for_the_loop_rates_is_warned_about() -> 
 def test_real_devices_without_a_camera_calibration_do_not_pass(tmp_path: Path) -> None:
     """It said "all checks passed" with no calibration at all for real devices."""
     hal = tmp_path / "hal.toml"
-    hal.write_text('[hal.camera]\ntype = "realsense"\n')
+    hal.write_text('[hal.camera]\ntype = "realsense"\nserial = "123"\n')
     checks = {c.name: c for c in run_checks(str(hal), tmp_path, machine=False)}
-    calib = checks["calibration"]
-    assert calib.status == "warn" and "T_world_cam" in calib.detail and "--calibration" in calib.fix
-    assert summary_line([calib, Check("disk space", "ok", "")]) != "all checks passed"
-    (tmp_path / "calibration").mkdir()
-    (tmp_path / "calibration" / "set-a.json").write_text('{"T_track_base": []}')  # not this kind
-    T = np.eye(4)
-    T[:3, 3] = (1.0, 0.0, 0.5)
-    c = Calibration(T_world_cam=T)
-    (tmp_path / "calibration" / "lab.json").write_text(json.dumps(c.to_dict()))
+    cam, robot = checks["calibration track_cam"], checks["calibration base_cam"]
+    assert cam.status == "fail" and "armimic calibrate camera --method touch|board" in cam.fix
+    assert robot.status == "warn" and "armimic calibrate robot" in robot.fix
+    assert summary_line([cam, Check("disk space", "ok", "")]) != "all checks passed"
+    save_calibration(tmp_path, CalibrationFile("track_cam", np.eye(4), "touch", residual_mm=4.1,
+                                               devices={"camera": "123"}))  # fmt: skip
+    save_calibration(tmp_path, CalibrationFile("base_cam", np.eye(4), "touch", residual_mm=0.8))
     checks = {c.name: c for c in run_checks(str(hal), tmp_path, machine=False)}
-    assert checks["calibration"].status == "ok" and "lab.json" in checks["calibration"].detail
-    assert "calibration" not in {c.name for c in run_checks(None, tmp_path, machine=False)}
+    assert checks["calibration track_cam"].status == "ok"
+    assert "4.1 mm" in checks["calibration track_cam"].detail
+    assert checks["calibration base_cam"].status == "ok"
+    assert {c.name for c in run_checks(None, tmp_path, machine=False)} >= {"calibration"}
+
+
+def test_old_foreign_or_poor_calibrations_say_what_to_run(tmp_path: Path) -> None:
+    hal = tmp_path / "hal.toml"
+    hal.write_text('[hal.camera]\ntype = "realsense"\nserial = "123"\n')
+    old = time.time() - (MAX_AGE_DAYS + 1) * 86400
+    save_calibration(tmp_path, CalibrationFile("track_cam", np.eye(4), "board", residual_mm=2.0,
+                                               created=old))  # fmt: skip
+    save_calibration(tmp_path, CalibrationFile("base_cam", np.eye(4), "touch", residual_mm=1.0,
+                                               devices={"camera": "999"}))  # fmt: skip
+    checks = {c.name: c for c in run_checks(str(hal), tmp_path, machine=False)}
+    cam, robot = checks["calibration track_cam"], checks["calibration base_cam"]
+    assert cam.status == "fail" and "days old" in cam.detail and "calibrate camera" in cam.fix
+    assert robot.status == "fail" and "camera 999" in robot.detail and "123" in robot.detail
+    assert "calibrate robot" in robot.fix
+
+
+def test_a_mock_world_that_hides_its_set_up_needs_calibrations(tmp_path: Path) -> None:
+    hal = tmp_path / "hal.toml"
+    hal.write_text("[hal.world]\nreveal_calibration = false\n")
+    checks = {c.name: c for c in run_checks(str(hal), tmp_path, machine=False)}
+    assert checks["calibration track_cam"].status == "fail"
+    assert "no camera calibration" in checks["calibration track_cam"].detail
+    revealed = {c.name: c for c in run_checks(None, tmp_path, machine=False)}
+    assert revealed["calibration"].status == "ok" and "reveals" in revealed["calibration"].detail
 
 
 def test_unreachable_robot_and_busy_port_say_what_to_fix(tmp_path: Path) -> None:

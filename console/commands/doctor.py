@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import datetime
 import importlib
-import json
 import os
 import shutil
 import socket
@@ -219,28 +218,47 @@ def check_machine(work: TickWork, load_1min: float, cores: int) -> list[Check]:
     return out
 
 
-def check_calibration(hal: Any, root: Path) -> Check | None:
-    """Real cameras and robots know nothing of each other: deployment needs a recorded
-    calibration (T_world_base, T_world_cam). None for the mock world, which places them."""
-    if hal.camera.type == "mock" and hal.robot.type == "mock":
-        return None
-    from sessions.episode import Calibration
+#: What each calibration kind is for and the command that makes it.
+CALIBRATION_KINDS = (
+    ("track_cam", "camera calibration", "armimic calibrate camera --method touch|board"),
+    ("base_cam", "robot calibration", "armimic calibrate robot --method touch|handeye"),
+)
 
-    folder = root / "calibration"
-    found = []
-    for path in sorted(folder.glob("*.json")) if folder.is_dir() else ():
-        try:
-            c = Calibration.from_dict(json.loads(path.read_text()))
-        except (ValueError, KeyError, TypeError):
-            continue  # another kind of file (a collection set's base placement)
-        if c.T_world_cam is not None:
-            found.append(path.name)
-    if found:
-        return Check("calibration", "ok", f"camera calibration(s) in {folder}: {', '.join(found)}")
-    return Check("calibration", "warn",
-                 f"no camera calibration (T_world_cam) in {folder} for the real devices",
-                 "calibrate the external camera and the robot base, save the JSON there and "
-                 "pass it to `armimic deploy --calibration FILE`")  # fmt: skip
+
+def check_calibrations(hal: Any, root: Path, now_unix_s: float | None = None) -> list[Check]:
+    """The stored calibrations of the external camera (``sessions.calibrations``): each missing,
+    older than MAX_AGE_DAYS, above its residual threshold or made with another camera (serial)
+    says which command to run. A mock world that reveals its set-up needs none."""
+    from hal.realsense.config import RealSenseConfig
+    from sessions.calibrations import check, current
+
+    reveals = bool(hal.world.get("reveal_calibration", True))
+    if hal.camera.type == "mock" and hal.robot.type == "mock" and reveals:
+        return [Check("calibration", "ok", "the mock world reveals its camera and base poses")]
+    serial = hal.camera.serial if isinstance(hal.camera, RealSenseConfig) else None
+    out = []
+    for kind, what, command in CALIBRATION_KINDS:
+        cal = current(root, kind)
+        name = f"calibration {kind}"
+        if cal is None:
+            # collection refuses to record without the camera's; only deployment needs the robot's
+            status, use = ("fail", "to record") if kind == "track_cam" else ("warn", "to deploy")
+            out.append(Check(name, status, f"no {what} in {root / 'calibration'} (needed {use})",
+                             f"run `{command}`"))  # fmt: skip
+            continue
+        problems = check(cal, now_unix_s)
+        made_with = cal.devices.get("camera")
+        if serial is not None and made_with is not None and made_with != serial:
+            problems.append(f"made with camera {made_with}, the configured one is {serial}")
+        detail = (f"{cal.method}, residual "
+                  + ("-" if cal.residual_mm is None else f"{cal.residual_mm:.1f} mm")
+                  + f", {cal.created_iso} ({cal.path.name if cal.path else '?'})")  # fmt: skip
+        if problems:
+            out.append(Check(name, "fail", f"{detail}: {'; '.join(problems)}",
+                             f"run `{command}` again"))  # fmt: skip
+        else:
+            out.append(Check(name, "ok", detail))
+    return out
 
 
 def run_checks(hal_path: str | None, root: Path, machine: bool = True) -> list[Check]:
@@ -252,9 +270,7 @@ def run_checks(hal_path: str | None, root: Path, machine: bool = True) -> list[C
         return [Check("hal config", "fail", str(exc), "fix the file, or run without --hal (mock)")]
     checks = [Check("hal config", "ok", hal.source)]
     checks += check_headset(hal.headset) + check_camera(hal.camera) + check_robot(hal.robot)
-    calibration = check_calibration(hal, root)
-    if calibration is not None:
-        checks.append(calibration)
+    checks += check_calibrations(hal, root)
     checks.append(check_disk(root))
     if machine:
         checks += check_machine(measure_tick_work(), os.getloadavg()[0], os.cpu_count() or 1)
