@@ -32,7 +32,7 @@ import numpy as np
 from mcap.reader import make_reader
 
 from sessions import schema
-from sessions.mcapfile import has_footer
+from sessions.mcapfile import has_footer, read_header
 from sessions.recorder import SUBMIT_LOG_ENV
 from sessions.store import EpisodeStore
 
@@ -103,11 +103,14 @@ class Check:
 
 
 def read_samples(path: Path) -> list[int]:
-    """Log times of every /armimic/sample message, read with the stock reader [ns]."""
+    """Log times of every /armimic/sample message, read with the stock reader, on the session
+    clock the submit log uses [ns] (the file's log_time is Unix time: minus its offset)."""
+    clock = read_header(path).clock
     with open(path, "rb") as f:
         reader = make_reader(f)
         reader.get_summary()
-        return [m.log_time for _, ch, m in reader.iter_messages() if ch.topic == schema.SAMPLE]
+        return [clock.to_session(m.log_time) for _, ch, m in reader.iter_messages()
+                if ch.topic == schema.SAMPLE]  # fmt: skip
 
 
 def check_store(data: Path) -> tuple[Check, dict[str, list[int]]]:

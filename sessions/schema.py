@@ -189,10 +189,11 @@ def depth_image(unix_ns: int, frame_id: str, depth: np.ndarray) -> CompressedIma
                            format="png")  # fmt: skip
 
 
-def depth_array(msg: CompressedImage | RawImage) -> np.ndarray:
+def depth_array(msg: Any) -> np.ndarray:
     """The uint16 (H, W) depth of a message written by :func:`depth_image` or, in older files,
-    a ``16UC1`` RawImage. ValueError says what the message holds instead."""
-    if isinstance(msg, RawImage):
+    a ``16UC1`` RawImage (as decoded from the file: classes built from its own schema, so told
+    apart by schema name). ValueError says what the message holds instead."""
+    if msg.DESCRIPTOR.full_name == RawImage.DESCRIPTOR.full_name:
         if msg.encoding != "16UC1":
             raise ValueError(f"depth encoding {msg.encoding!r}; expected 16UC1")
         return np.frombuffer(msg.data, dtype="<u2").reshape(msg.height, msg.width)

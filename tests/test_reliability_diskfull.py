@@ -30,7 +30,7 @@ from sessions import schema
 from sessions.capture import EpisodeCapture
 from sessions.episode import Calibration
 from sessions.errors import DiskFullError
-from sessions.mcapfile import has_footer, read_partial
+from sessions.mcapfile import has_footer, read_header, read_partial
 from sessions.recorder import RecorderConfig, RecordSample
 from sessions.store import EpisodeStore
 
@@ -95,8 +95,10 @@ def open_capture(store: EpisodeStore, realtime: bool, events: list) -> EpisodeCa
 
 
 def sample_times(path: Path) -> list[int]:
+    """Sample log times on the session clock [ns] (the file's are Unix time)."""
+    clock = read_header(path).clock
     with open(path, "rb") as f:
-        return [m.log_time for _, ch, m in make_reader(f).iter_messages()
+        return [clock.to_session(m.log_time) for _, ch, m in make_reader(f).iter_messages()
                 if ch.topic == schema.SAMPLE]  # fmt: skip
 
 
@@ -123,8 +125,10 @@ def test_disk_full_stops_with_one_clear_message_and_loses_nothing_written(small_
     if has_footer(path):  # the disk had room to finish it right away
         kept = sample_times(path)
     else:  # or the kept chunks wait on disk for the room to finish the file
-        kept = [m.log_time for m in read_partial(path)[3] if m.channel_id == next(
-            c.id for c in read_partial(path)[2] if c.topic == schema.SAMPLE)]  # fmt: skip
+        header, _, channels, kept_messages = read_partial(path)
+        sample_channel = next(c.id for c in channels if c.topic == schema.SAMPLE)
+        kept = [header.clock.to_session(m.log_time) for m in kept_messages
+                if m.channel_id == sample_channel]  # fmt: skip
     assert kept == [T0 + i * PERIOD for i in range(err.samples_kept)]
     subprocess.run(["mount", "-o", "remount,size=64m", str(small_disk)], check=True)
     (row,) = assert_consistent(small_disk)  # with room again, the next open finishes the file

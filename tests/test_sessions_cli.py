@@ -49,7 +49,8 @@ def test_record_list_replay(tmp_path, capsys):
         with open(f, "rb") as fh:
             summary = make_reader(fh).get_summary()
         names = {s.name for s in summary.schemas.values()}
-        assert {"foxglove.CompressedImage", "foxglove.RawImage", "foxglove.FrameTransform"} <= names
+        assert {"foxglove.CompressedImage", "foxglove.FrameTransform", "foxglove.SceneUpdate",
+                "foxglove.JointStates", "foxglove.PointCloud"} <= names
         topics = {c.topic for c in summary.channels.values()}
         assert {"/ext/color", "/ext/depth", "/ego/color", "/tf/tcp", "/robot/joint_state"} <= topics
     assert main(["replay", "--all", "--task", "pickplace", *common]) == 0
