@@ -91,3 +91,39 @@ def pinch_pose(T_wrist: FloatArray, hand_joints: FloatArray | None = None) -> Fl
 def aperture_of(hand_joints: FloatArray) -> float:
     """Thumb–index tip distance [m] of a (25, 3) joint array."""
     return float(np.linalg.norm(hand_joints[THUMB_TIP] - hand_joints[INDEX_TIP]))
+
+
+#: Time constant [s] of the slowly drifting part of the hand-tracking error.
+DRIFT_TAU_S = 1.0
+
+
+class HandNoise:
+    """Hand-tracking error of what a headset reports (the operator's true hand is unchanged).
+
+    rms_mm: 3D RMS error of each reported joint [mm]. Half its variance is a per-sample,
+    per-joint Gaussian, half a slowly drifting offset of the whole hand (Ornstein-Uhlenbeck,
+    time constant DRIFT_TAU_S). The wrist position carries joint 0's error (the wrist joint);
+    orientations are exact. 0 reports the true hand.
+    """
+
+    def __init__(self, rms_mm: float, rng: np.random.Generator) -> None:
+        #: standard deviation per axis of each of the two parts [m]
+        self.sigma_m = float(rms_mm) * 1e-3 / np.sqrt(6.0)
+        self._rng = rng
+        self._offset = rng.normal(0.0, self.sigma_m, 3) if self.sigma_m > 0 else np.zeros(3)
+        self._t_s: float | None = None
+
+    def apply(self, t_s: float, T_wrist: FloatArray,
+              joints: FloatArray) -> tuple[FloatArray, FloatArray]:  # fmt: skip
+        """(T_wrist, joints) as reported at world time ``t_s`` [s] (non-decreasing)."""
+        if self.sigma_m == 0.0:
+            return T_wrist, joints
+        if self._t_s is not None:
+            a = float(np.exp(-max(t_s - self._t_s, 0.0) / DRIFT_TAU_S))
+            self._offset = a * self._offset + np.sqrt(1.0 - a * a) * self._rng.normal(
+                0.0, self.sigma_m, 3)  # fmt: skip
+        self._t_s = t_s
+        err = self._offset + self._rng.normal(0.0, self.sigma_m, joints.shape)
+        T = T_wrist.copy()
+        T[:3, 3] += err[0]
+        return T, joints + err

@@ -73,7 +73,37 @@ class Plane:
     color: tuple[int, int, int]
 
 
-Primitive = Box | DrawnCapsule | Cone | Plane
+@dataclass(frozen=True, slots=True)
+class TexturedQuad:
+    """A flat grayscale picture (a printed sheet, a marker) lying in the z = 0 plane of its frame
+    ``T`` (4x4, world), seen from the -z side (the board convention: z points into the sheet).
+    Texture pixel (u, v)'s centre is the frame point (origin + ((u, v) + 0.5) / px_per_m, 0)
+    [m]. ``mips``: the texture and its 2x, 4x, ... area-averaged reductions (``mipmaps``); each
+    drawing samples, bilinearly, the level whose texels are about a pixel's footprint, so edges
+    are anti-aliased as a real camera's pixels average them."""
+
+    T: FloatArray
+    mips: tuple[F32, ...]
+    px_per_m: float
+    origin: tuple[float, float]
+
+
+def mipmaps(texture: NDArray[np.uint8], levels: int = 6) -> tuple[F32, ...]:
+    """``texture`` as float32 and its area-averaged halvings (``levels`` in all, each level's
+    pixel covering 2x2 of the one before; sizes rounded down, so a level's pixel centres keep
+    the convention at twice the texel size)."""
+    out = [texture.astype(np.float32)]
+    for _ in range(levels - 1):
+        t = out[-1]
+        h, w = t.shape[0] // 2 * 2, t.shape[1] // 2 * 2
+        if h < 2 or w < 2:
+            break
+        t = t[:h, :w]
+        out.append(0.25 * (t[0::2, 0::2] + t[1::2, 0::2] + t[0::2, 1::2] + t[1::2, 1::2]))
+    return tuple(out)
+
+
+Primitive = Box | DrawnCapsule | Cone | Plane | TexturedQuad
 
 #: Capsules longer than this many radii are drawn as several shorter ones (their union is the
 #: same solid) so that each covers a tight pixel rectangle.
@@ -93,16 +123,18 @@ class Camera:
 
     def __post_init__(self) -> None:
         k = self.intrinsics
-        u, v = np.meshgrid(np.arange(k.width, dtype=np.float32) + 0.5,
-                           np.arange(k.height, dtype=np.float32) + 0.5)  # fmt: skip
+        # OpenCV's convention, as every deprojection here uses: pixel (u, v)'s centre is at
+        # integer (u, v), the ray (u - cx, v - cy) / f
+        u, v = np.meshgrid(np.arange(k.width, dtype=np.float32),
+                           np.arange(k.height, dtype=np.float32))  # fmt: skip
         d = np.stack([(u - k.cx) / k.fx, (v - k.cy) / k.fy, np.ones_like(u)], axis=-1)
         d /= np.linalg.norm(d, axis=-1, keepdims=True)
         self.rays = d.astype(np.float32)
         self.ray_z = self.rays[..., 2].copy()
         # the pixel ray scaled to unit optical z is (a[u], b[v], 1): a plane's inverse depth is
         # then separable in u and v, one broadcast add per plane instead of a 3-vector dot
-        self.a_u = ((np.arange(k.width) + 0.5 - k.cx) / k.fx).astype(np.float32)
-        self.b_v = ((np.arange(k.height) + 0.5 - k.cy) / k.fy).astype(np.float32)
+        self.a_u = ((np.arange(k.width) - k.cx) / k.fx).astype(np.float32)
+        self.b_v = ((np.arange(k.height) - k.cy) / k.fy).astype(np.float32)
         self.max_ray_len = float(np.sqrt(1.0 + np.abs(self.a_u).max() ** 2
                                          + np.abs(self.b_v).max() ** 2))  # fmt: skip
 
@@ -207,6 +239,8 @@ class Frame:
                 self._capsule(DrawnCapsule(a, b, prim.radius, prim.color))
         elif isinstance(prim, Plane):
             self._planes([prim])
+        elif isinstance(prim, TexturedQuad):
+            self._textured(prim)
         else:
             self._cone(prim)
 
@@ -272,6 +306,63 @@ class Frame:
         zb[win] = depth[win]
         shade = AMBIENT + (1.0 - AMBIENT) * max(float(n @ self.light), 0.0)
         self.color[v0:v1, u0:u1][win] = np.asarray(color, dtype=np.float32) * shade
+
+    def _textured(self, q: TexturedQuad) -> None:
+        """The quad's rectangle like ``_quad``; each pixel that wins the z-buffer takes the
+        texture under its ray's hit point (ray (a, b, 1) * depth, mapped into the quad's frame)
+        from the mip level nearest the pixel footprint, bilinearly."""
+        T = self.T_cam_world @ q.T
+        R, o = T[:3, :3], T[:3, 3]
+        n = -R[:, 2]  # the picture faces -z of its frame
+        if n @ o >= 0:  # seen from behind
+            return
+        h, w = q.mips[0].shape
+        x0, y0 = q.origin
+        x1, y1 = x0 + w / q.px_per_m, y0 + h / q.px_per_m
+        corners = np.array([o + R @ (x, y, 0.0) for x, y in ((x0, y0), (x1, y0), (x1, y1),
+                                                             (x0, y1))])  # fmt: skip
+        rect = self.cam.rect_points(corners)
+        if rect is None:
+            return
+        v0, v1, u0, u1 = rect
+        a, bv = self.cam.a_u[u0:u1], self.cam.b_v[v0:v1]
+        nx, ny, nz = (float(x) for x in n / float(n @ o))
+        inv_z = (nx * a)[None, :] + (ny * bv + nz)[:, None]
+        with np.errstate(divide="ignore"):
+            depth = (1.0 / inv_z).astype(np.float32)
+        zb = self.depth[v0:v1, u0:u1]
+        vi, ui = np.nonzero((inv_z > 0) & (depth > NEAR_M) & (depth < zb))
+        if len(vi) == 0:
+            return
+        z = depth[vi, ui].astype(np.float64)
+        # hit point in the quad's frame: R^T (z (a, b, 1) - o), x and y rows only
+        px = (R[0, 0] * a[ui] + R[1, 0] * bv[vi] + R[2, 0]) * z - float(R[:, 0] @ o)
+        py = (R[0, 1] * a[ui] + R[1, 1] * bv[vi] + R[2, 1]) * z - float(R[:, 1] @ o)
+        inside = (px >= x0) & (px < x1) & (py >= y0) & (py < y1)
+        vi, ui, px, py = vi[inside], ui[inside], px[inside], py[inside]
+        if len(vi) == 0:
+            return
+        zb[vi, ui] = depth[vi, ui]
+        # one level for the whole quad: the median pixel footprint on the plane [m], the
+        # geometric mean of its foreshortened and its full side
+        k = self.cam.intrinsics
+        cos = abs(float(n @ o)) / float(np.linalg.norm(o))
+        footprint = float(np.median(z)) / (0.5 * (k.fx + k.fy) * np.sqrt(max(cos, 1e-3)))
+        level = int(np.clip(np.floor(np.log2(max(footprint * q.px_per_m, 1.0))), 0,
+                            len(q.mips) - 1))  # fmt: skip
+        tex = q.mips[level]
+        scale = q.px_per_m / 2**level
+        tu = (px - x0) * scale - 0.5
+        tv = (py - y0) * scale - 0.5
+        iu = np.clip(np.floor(tu).astype(np.int64), 0, tex.shape[1] - 2)
+        iv = np.clip(np.floor(tv).astype(np.int64), 0, tex.shape[0] - 2)
+        fu = np.clip(tu - iu, 0.0, 1.0).astype(np.float32)
+        fv = np.clip(tv - iv, 0.0, 1.0).astype(np.float32)
+        top = tex[iv, iu] * (1 - fu) + tex[iv, iu + 1] * fu
+        bottom = tex[iv + 1, iu] * (1 - fu) + tex[iv + 1, iu + 1] * fu
+        shade = AMBIENT + (1.0 - AMBIENT) * max(float(n @ self.light), 0.0)
+        gray = (top * (1 - fv) + bottom * fv) * shade
+        self.color[v0:v1, u0:u1][vi, ui] = gray[:, None]
 
     def _capsule(self, c: DrawnCapsule) -> None:
         a, b = self.to_cam(c.p0), self.to_cam(c.p1)

@@ -13,10 +13,22 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from core.kinematics import fk
+from hal.mock.calibration import board_primitive, marker_primitive
 from hal.mock.geometry import pose
 from hal.mock.hand import HAND_SEGMENTS, hand_joints_world
 from hal.mock.objects import BOWL_WALL, ObjectKind, SimObject
-from hal.mock.render import F32, Box, Camera, Cone, DrawnCapsule, Frame, Plane, Primitive
+from hal.mock.render import (
+    F32,
+    Box,
+    Camera,
+    Cone,
+    DrawnCapsule,
+    Frame,
+    Plane,
+    Primitive,
+    TexturedQuad,
+)
 from hal.mock.scene import FLOOR_COLOR, FLOOR_Z, TABLE_CENTER, TABLE_COLOR, TABLE_HALF, Clutter
 from hal.types import CameraIntrinsics, FloatArray
 
@@ -33,11 +45,11 @@ _ROBOT_COLORS = {"base": ROBOT_JOINT, "shoulder": ROBOT_JOINT, "wrist_1": ROBOT_
                  "wrist_2": ROBOT_JOINT, "wrist_3": ROBOT_JOINT, "gripper": GRIPPER_COLOR,
                  "finger_left": GRIPPER_COLOR, "finger_right": GRIPPER_COLOR}  # fmt: skip
 
-_static_cache: dict[tuple[CameraIntrinsics, bytes, int], tuple[list[Clutter], Frame]] = {}
+_static_cache: dict[tuple[CameraIntrinsics, bytes, int, bytes], tuple[list[Clutter], Frame]] = {}
 
 
-def static_primitives(clutter: list[Clutter]) -> list[Primitive]:
-    """Floor, two walls, the table (top and legs) and the clutter boxes."""
+def static_primitives(clutter: list[Clutter], board: TexturedQuad) -> list[Primitive]:
+    """Floor, two walls, the table (top and legs), the calibration board and the clutter."""
     cx, cy = TABLE_CENTER
     hx, hy = TABLE_HALF
     prims: list[Primitive] = [
@@ -57,6 +69,7 @@ def static_primitives(clutter: list[Clutter]) -> list[Primitive]:
     for c in clutter:
         T = c.T_world @ pose(None, (0.0, 0.0, 0.5 * c.size[2]))
         prims.append(Box(T, tuple(0.5 * s for s in c.size), c.color))  # type: ignore[arg-type]
+    prims.append(board)
     return prims
 
 
@@ -87,8 +100,12 @@ def operator_primitives(world: MockWorld) -> list[Primitive]:
 
 
 def robot_primitives(world: MockWorld) -> list[Primitive]:
-    caps = world.robot_sim.capsules_world()
-    return [DrawnCapsule(p0, p1, r, _ROBOT_COLORS.get(n, ROBOT_LINK)) for n, p0, p1, r in caps]
+    """The arm's capsules and the hand-eye marker plate on its gripper."""
+    sim = world.robot_sim
+    prims: list[Primitive] = [DrawnCapsule(p0, p1, r, _ROBOT_COLORS.get(n, ROBOT_LINK))
+                              for n, p0, p1, r in sim.capsules_world()]  # fmt: skip
+    prims.append(marker_primitive(sim.T_world_base @ fk(sim.q)))
+    return prims
 
 
 def dynamic_primitives(world: MockWorld, with_robot: bool) -> list[Primitive]:
@@ -106,6 +123,7 @@ class SceneSnapshot:
     primitives own their arrays, so rendering one needs no lock while the world steps on."""
 
     clutter: list[Clutter]
+    board: TexturedQuad
     dynamic: list[Primitive]
 
 
@@ -115,20 +133,21 @@ def snapshot(world: MockWorld, with_robot: bool = True) -> SceneSnapshot:
     with_robot: include the robot when ``world.show_robot`` (a camera sees a real arm, not a
     virtual overlay)."""
     # reset() replaces the clutter list rather than mutating it, so keeping the reference is safe
-    return SceneSnapshot(world.clutter, dynamic_primitives(world, with_robot and world.show_robot))
+    return SceneSnapshot(world.clutter, board_primitive(world.T_world_board),
+                         dynamic_primitives(world, with_robot and world.show_robot))  # fmt: skip
 
 
 def _static_layer(scene: SceneSnapshot, cam: Camera, T_world_cam: FloatArray) -> Frame:
     # The entry keeps its clutter list alive and is checked by identity: an id alone is reused
     # once a world's list is freed, and the next world was drawn with the old world's clutter.
-    key = (cam.intrinsics, T_world_cam.tobytes(), id(scene.clutter))
+    key = (cam.intrinsics, T_world_cam.tobytes(), id(scene.clutter), scene.board.T.tobytes())
     hit = _static_cache.get(key)
     if hit is not None and hit[0] is scene.clutter:
         return hit[1]
     if len(_static_cache) > 16:
         _static_cache.clear()
     frame = Frame(cam, T_world_cam)
-    frame.draw_all(static_primitives(scene.clutter))
+    frame.draw_all(static_primitives(scene.clutter, scene.board))
     _static_cache[key] = (scene.clutter, frame)
     return frame
 
@@ -148,5 +167,5 @@ def render(
         frame.copy_from(_static_layer(scene, cam, T_world_cam))
         frame.draw_all(scene.dynamic)
     else:
-        frame.draw_all([*static_primitives(scene.clutter), *scene.dynamic])
+        frame.draw_all([*static_primitives(scene.clutter, scene.board), *scene.dynamic])
     return frame.image(post)

@@ -19,12 +19,20 @@ import time
 
 import numpy as np
 
+from core.board import DEFAULT_BOARD
 from core.robot import GRIPPER
 from hal.base import RevealedPoses
 from hal.jpeg import encode_jpeg
 from hal.mock import render_scene
+from hal.mock.calibration import (
+    GRIPPER_MARKER,
+    T_TOOL0_MARKER,
+    FreedriveGuide,
+    MockTruth,
+    board_pose,
+)
 from hal.mock.geometry import inv
-from hal.mock.hand import hand_joints_world
+from hal.mock.hand import HandNoise, hand_joints_world
 from hal.mock.objects import (
     Holder,
     ObjectState,
@@ -91,7 +99,11 @@ class MockWorld:
             self.clutter = random_clutter(cfg.task, cfg.clutter, rng)
             self.T_world_base = random_base(rng, cfg.base_jitter_m, cfg.base_jitter_deg)
             self.T_world_cam = external_camera_pose(rng, 0.01)
+            # streams of their own, so adding them left every other draw of a seed unchanged
+            self.T_world_board = board_pose(np.random.default_rng([self.seed, 2]), DEFAULT_BOARD)
+            self._hand_noise = HandNoise(cfg.hand_noise_mm, np.random.default_rng([self.seed, 3]))
             self.robot_sim = RobotSim(self.T_world_base)
+            self.freedrive = FreedriveGuide(self.T_world_base)
             self.operator = TaskOperator(cfg.task, self, rng, cfg.p_too_fast, cfg.p_too_low)
             self.show_robot = cfg.robot_visible
             self.show_operator = cfg.mode == "human"
@@ -131,6 +143,14 @@ class MockWorld:
     def realtime(self) -> bool:
         return self.config.realtime
 
+    def truth(self) -> MockTruth:
+        """The true set-up (base, camera, board, marker mount) for the calibrate CLI's error
+        report and tests only: a session must use ``revealed`` or stored calibrations."""
+        with self._lock:
+            return MockTruth(self.T_world_base.copy(), self.T_world_cam.copy(),
+                             self.T_world_board.copy(), T_TOOL0_MARKER.copy(), DEFAULT_BOARD,
+                             GRIPPER_MARKER)  # fmt: skip
+
     @property
     def revealed(self) -> RevealedPoses | None:
         """The true base and camera poses handed to sessions, None when
@@ -160,6 +180,10 @@ class MockWorld:
         self._t_s += h
         if self.show_operator:
             self.operator.step(self._t_s)
+        q_guided = self.freedrive.step(h)
+        if q_guided is not None:  # freedrive: the person's hands set the joints
+            self.robot_sim.q, self.robot_sim.q_target = q_guided, q_guided.copy()
+            self.robot_sim.qd[:] = 0.0
         self.robot_sim.step(h)
         self._update_hand_grasp(h)
         self._update_gripper_grasp(h)
@@ -283,7 +307,8 @@ class MockWorld:
     # ------------------------------------------------------------ sensors
     def _capture_sample(self) -> HeadsetSample:
         op = self.operator
-        T_wrist = op.T_world_wrist
+        T_wrist, joints = self._hand_noise.apply(
+            self._t_s, op.T_world_wrist, hand_joints_world(op.T_world_wrist, op.aperture))
         t_ns = self.t_ns
         self._headset_seq += 1
         return HeadsetSample(
@@ -292,7 +317,7 @@ class MockWorld:
             t_ns=t_ns,
             T_head=op.T_world_head,
             T_wrist=T_wrist,
-            hand_joints=hand_joints_world(T_wrist, op.aperture),
+            hand_joints=joints,
             hand_confidence=1.0,
             controller=op.controller,
         )
