@@ -54,13 +54,14 @@ def fit_rigid(src: object, dst: object) -> RigidFit:
         )
     ca, cb = a.mean(axis=0), b.mean(axis=0)
     A, B = a - ca, b - cb
-    spread = np.linalg.svd(A, compute_uv=False) / np.sqrt(len(a))
-    if spread[1] < MIN_SPREAD_M:
-        raise CalibrationError(
-            f"the {len(a)} points are coincident or on one line (spread across it "
-            f"{spread[1] * 1000:.1f} mm, need >= {MIN_SPREAD_M * 1000:.0f} mm): use points that "
-            "span an area, e.g. the board's corners"
-        )
+    for name, centred in (("source", A), ("destination", B)):
+        spread = np.linalg.svd(centred, compute_uv=False) / np.sqrt(len(a))
+        if spread[1] < MIN_SPREAD_M:
+            raise CalibrationError(
+                f"the {len(a)} {name} points are coincident or on one line (spread across it "
+                f"{spread[1] * 1000:.1f} mm, need >= {MIN_SPREAD_M * 1000:.0f} mm): use points "
+                "that span an area, e.g. the board's corners"
+            )
     U, _, Vt = np.linalg.svd(B.T @ A)
     D = np.diag([1.0, 1.0, float(np.sign(np.linalg.det(U @ Vt)))])
     R = U @ D @ Vt
