@@ -41,9 +41,9 @@ def cmd_list(args: argparse.Namespace) -> int:
              "residual_mm": c.residual_mm, "points": c.points, "created": c.created_iso,
              "file": str(c.path), "problems": calibrations.check(c)} for c in cals]  # fmt: skip
     legacy = calibrations.legacy_base_sets(root)
-    lines = [f"{r['kind']:9} {r['camera']:10} v{r['version']:<3} {r['method']:8} "
-             + ("-" if r["residual_mm"] is None else f"{r['residual_mm']:.1f} mm")
-             + f"  {r['created']}  {'; '.join(r['problems'])}" for r in rows]  # fmt: skip
+    lines = [f"{c.kind:9} {c.camera:10} v{c.version:<3} {c.method:8} "
+             + ("-" if c.residual_mm is None else f"{c.residual_mm:.1f} mm")
+             + f"  {c.created_iso}  {'; '.join(calibrations.check(c))}" for c in cals]  # fmt: skip
     lines += [f"old base placement of set {s!r}: migrated at its next session" for s in legacy]
     emit(args, {"calibrations": rows, "old_base_sets": legacy},
          "\n".join(lines) or f"no calibrations in {calibrations.folder(root)}")
