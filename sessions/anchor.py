@@ -22,11 +22,13 @@ import numpy as np
 
 from core.board import DEFAULT_BOARD, BoardDetection, BoardNotFound, BoardSpec, detect_board
 from core.poses import invert
+from core.rigid_fit import CalibrationError
 from hal.base import RgbdCamera
 from hal.errors import DeviceError
 from hal.types import EgocentricImage, FloatArray, RgbdFrame
 from sessions import calibrations
 from sessions.base_calibration import load_base
+from sessions.calibrate import board_track_cam
 
 #: A later board re-anchor farther than this from the camera pose in use is drift [mm, deg].
 DRIFT_MM = 10.0
@@ -168,9 +170,6 @@ def reanchor_from_board(frames: Sequence[RgbdFrame], images: Sequence[Egocentric
                         spec: BoardSpec = DEFAULT_BOARD) -> CameraAnchor | None:  # fmt: skip
     """T_track_cam from the board seen in camera ``frames`` and headset ``images``
     (``sessions.calibrate.board_track_cam``); None when the board is not seen in both."""
-    from core.rigid_fit import CalibrationError
-    from sessions.calibrate import board_track_cam
-
     try:
         result = board_track_cam(list(frames), list(images), spec)
     except (BoardNotFound, CalibrationError):

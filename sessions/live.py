@@ -30,6 +30,7 @@ import contextlib
 import dataclasses
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -69,6 +70,7 @@ from sessions.anchor import (
     table_z_in_base,
 )
 from sessions.base_calibration import load_base
+from sessions.calibrate import MIN_BOARD_IMAGES
 from sessions.capture import EpisodeCapture
 from sessions.controls import ControllerEdges, ControllerInjection, Gestures
 from sessions.episode import MODALITIES, Calibration, achieved_rate_hz, check_choice
@@ -281,6 +283,7 @@ class LiveSession:
         self._T_track_cam = None if self._anchor is None else self._anchor.T_track_cam
         self._drift: tuple[float, float] | None = None
         self._next_reanchor_ns: int | None = None
+        self._board_views: deque[EgocentricImage] = deque(maxlen=MIN_BOARD_IMAGES)
         self._T_track_base = self._initial_base()
         self._base_unsaved = False
         self.tracker: Tracker = self._make_tracker()
@@ -557,9 +560,9 @@ class LiveSession:
             result = self._track(sample)
             self._last_result = result
             ego = self.devices.headset.read_image()
-            if ego is not None:
+            if ego is not None and (self._ego is None or ego.t_ns != self._ego.t_ns):
                 self._ego = ego
-                self._reanchor(t)
+                self._reanchor(ego, t)
             recorded = self._record(t, sample, result)
             feedback = self._feedback(result)
             self._last_feedback = feedback
@@ -631,19 +634,22 @@ class LiveSession:
         except RecordingRefusedError as exc:
             self._fail(str(exc), RecordingRefused)
 
-    def _reanchor(self, t_ns: int) -> None:
-        """Look for the board in both cameras every ``reanchor_period_s``: it places a camera
-        with no pose yet, and checks a stored one for drift (``CalibrationDrift``)."""
-        ego, frame, anchor = self._ego, self._frame, self._anchor
+    def _reanchor(self, ego: EgocentricImage, t_ns: int) -> None:
+        """Look for the board in the camera and the last MIN_BOARD_IMAGES headset images every
+        ``reanchor_period_s``: it places a camera with no pose yet, and checks a stored one for
+        drift (``CalibrationDrift``)."""
+        frame, anchor = self._frame, self._anchor
         if anchor is not None and anchor.source in ("config", "revealed"):
             return
-        if (frame is None or ego is None or ego.T_head is None or ego.intrinsics is None
-                or ego.T_head_cam is None):  # fmt: skip
+        if ego.T_head is None or ego.intrinsics is None or ego.T_head_cam is None:
+            return  # a headset that does not say where its camera was cannot re-anchor
+        self._board_views.append(ego)
+        if frame is None or len(self._board_views) < MIN_BOARD_IMAGES:
             return
         if self._next_reanchor_ns is not None and t_ns < self._next_reanchor_ns:
             return
         self._next_reanchor_ns = t_ns + int(self.config.reanchor_period_s * 1e9)
-        found = reanchor_from_board([frame], [ego], time.time())
+        found = reanchor_from_board([frame], list(self._board_views), time.time())
         if found is None:
             return
         if anchor is None:
