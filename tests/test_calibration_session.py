@@ -25,7 +25,6 @@ from sessions.anchor import CameraAnchor, age_text, is_drift, pose_difference
 from sessions.base_calibration import save_base
 from sessions.builder import session_devices
 from sessions.calibrations import CalibrationFile, current, list_calibrations, save_calibration
-from sessions.collect import record_episodes
 from sessions.episode import EpisodeMeta
 from sessions.errors import CalibrationMissingError, RecordingRefusedError
 from sessions.live import LiveConfig, LiveSession
