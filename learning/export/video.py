@@ -8,6 +8,7 @@ LeRobot's own setting: random access decodes at most one frame before the one as
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
@@ -58,30 +59,42 @@ class VideoShardWriter:
         self._container: Any = None
         self._stream: Any = None
         self._frames = 0
+        self._bytes = 0
 
     @property
     def path(self) -> Path:
         return self.root / self.shard.path(VIDEO_PATH, video_key=self.key)
 
     def _open(self, height: int, width: int) -> None:
+        if self.codec == "libsvtav1":
+            # SVT-AV1 prints its banner and config to stderr at every encoder start, between
+            # the export's progress lines, unless SVT_LOG says otherwise (1: errors only); it
+            # reads the variable then, so a user's own setting is kept.
+            os.environ.setdefault("SVT_LOG", "1")
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._container = av.open(str(self.path), "w")
         stream = self._container.add_stream(self.codec, rate=self.fps, options=CODECS[self.codec])
         stream.width, stream.height, stream.pix_fmt = width, height, PIX_FMT
         self._stream = stream
-        self._frames = 0
+        self._frames = self._bytes = 0
+
+    def _mux(self, packets: list[Any]) -> None:
+        for packet in packets:
+            self._bytes += packet.size
+            self._container.mux(packet)
 
     def _finish(self) -> None:
         if self._container is None:
             return
-        for packet in self._stream.encode():
-            self._container.mux(packet)
+        self._mux(self._stream.encode())
         self._container.close()
         self._container = None
 
     def add_episode(self, frames: NDArray[np.uint8]) -> VideoSpan:
-        """Encode (T, H, W, 3) uint8 RGB frames; returns where they went."""
-        if self._container is not None and self.path.stat().st_size >= self.max_mb * 2**20:
+        """Encode (T, H, W, 3) uint8 RGB frames; returns where they went. The current file is
+        closed first when the packets muxed into it reach ``max_mb`` (an encoder holding frames
+        back for look-ahead may have muxed none yet, and the file may not exist on disk)."""
+        if self._container is not None and self._bytes >= self.max_mb * 2**20:
             self._finish()
             self.shard = self.shard.next(CHUNKS_SIZE)
         if self._container is None:
@@ -91,8 +104,7 @@ class VideoShardWriter:
         for img in frames:
             frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(img), format="rgb24")
             frame.pts, frame.time_base = self._frames, time_base
-            for packet in self._stream.encode(frame):
-                self._container.mux(packet)
+            self._mux(self._stream.encode(frame))
             self._frames += 1
         return VideoSpan(self.shard, start / self.fps, self._frames / self.fps)
 
