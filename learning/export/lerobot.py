@@ -245,9 +245,12 @@ def export_lerobot(
     robot_line: bool = False,
     force: bool = False,
     on_episode: Callable[[int, int, str], None] | None = None,
+    data_file_mb: int = DATA_FILE_MB,
+    video_file_mb: int = VIDEO_FILE_MB,
 ) -> ExportSummary:
     """Write the processed dataset folder ``dataset`` as a LeRobotDataset v3.0 folder ``out``.
     ``robot_line``: use the robot-line image variant (learning.dataset) where an episode has it.
+    ``data_file_mb`` / ``video_file_mb``: size [MB] at which the next data / video file starts.
     The folder is written beside ``out`` and moved into place at the end, so a failed export
     leaves no half dataset; ``force`` replaces an earlier export (see ``check_out``)."""
     if codec not in CODECS:
@@ -265,8 +268,10 @@ def export_lerobot(
         shutil.rmtree(work)
     work.mkdir(parents=True)
     try:
-        total = _write_episodes(Path(dataset), work, entries, tasks, spec, fps, codec,
-                                robot_line, on_episode)  # fmt: skip
+        data = _DataWriter(work, _schema(), data_file_mb)
+        videos = {v: VideoShardWriter(work, image_key(v), fps, codec, video_file_mb) for v in VIEWS}
+        total = _write_episodes(Path(dataset), work, entries, tasks, spec, data, videos,
+                                fps, robot_line, on_episode)  # fmt: skip
         info = {
             "codebase_version": CODEBASE_VERSION,
             "robot_type": ROBOT_TYPE,
@@ -274,8 +279,8 @@ def export_lerobot(
             "total_frames": total,
             "total_tasks": len(tasks),
             "chunks_size": CHUNKS_SIZE,
-            "data_files_size_in_mb": DATA_FILE_MB,
-            "video_files_size_in_mb": VIDEO_FILE_MB,
+            "data_files_size_in_mb": data_file_mb,
+            "video_files_size_in_mb": video_file_mb,
             "fps": fps,
             "splits": {"train": f"0:{len(entries)}"},
             "data_path": DATA_PATH,
@@ -304,16 +309,14 @@ def _write_episodes(
     entries: list[dict[str, Any]],
     tasks: list[str],
     spec: dict[str, dict[str, Any]],
+    data: _DataWriter,
+    videos: dict[str, VideoShardWriter],
     fps: int,
-    codec: str,
     robot_line: bool,
     on_episode: Callable[[int, int, str], None] | None,
 ) -> int:
     """Data files, videos, the episodes table and stats.json into ``work``; returns the frame
     count."""
-    schema = _schema()
-    data = _DataWriter(work, schema)
-    videos = {v: VideoShardWriter(work, image_key(v), fps, codec) for v in VIEWS}
     rows: list[dict[str, Any]] = []
     per_feature: dict[str, list[fstats.Stats]] = {}
     index = 0
@@ -322,7 +325,7 @@ def _write_episodes(
             ep = load_episode(dataset, entry["id"])
             n = len(ep.steps) - 1
             cols = _rows(ep, k, index, tasks.index(str(entry["task"])), fps)
-            shard = data.write(_table(cols, schema))
+            shard = data.write(_table(cols, data.schema))
             row: dict[str, Any] = {
                 "episode_index": k,
                 "tasks": [str(entry["task"])],
