@@ -3,8 +3,10 @@
 Every ``bench/<name>.py`` that defines a top-level ``main(argv)`` becomes ``armimic bench <name>``
 (underscores become dashes); its module docstring's first line is the help text. Arguments after
 the name go to the script unchanged (``armimic bench feasibility --help`` shows the script's own
-options); ``armimic bench --json NAME`` passes ``--json`` on as well, and scripts are expected to
-honour it by printing only their JSON line. bench/ is not an installed package, so the scripts
+options). ``armimic bench --json NAME`` (or ``--json`` among the script's arguments) prints only
+the script's JSON line on stdout, whatever the script's own options: the script runs without
+``--json`` and every other line it prints goes to stderr as it comes (``JsonLineFilter``); a
+failing script gives one JSON error object. bench/ is not an installed package, so the scripts
 are found next to this checkout and run with runpy; without a checkout the group is empty and
 says so.
 """
@@ -13,7 +15,11 @@ from __future__ import annotations
 
 import argparse
 import ast
+import contextlib
+import io
+import json
 import runpy
+import sys
 from pathlib import Path
 
 import console.cli
@@ -52,13 +58,13 @@ def discover(bench_dir: Path = BENCH_DIR) -> dict[str, tuple[Path, str]]:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    scripts = discover()
+    scripts = discover(BENCH_DIR)
     bench = subparsers.add_parser(
         "bench",
         help="speed benchmarks (the scripts in bench/)",
         description="Benchmarks: " + (", ".join(scripts) or f"none found in {BENCH_DIR}"),
     )
-    console.cli.add_common(bench)
+    console.cli.add_common(bench, data="none")
     sub = bench.add_subparsers(dest="bench_command", metavar="BENCH")
     bench.set_defaults(func=lambda args: _none(args, scripts))
     for name, (path, summary) in scripts.items():
@@ -80,10 +86,62 @@ def _none(args: argparse.Namespace, scripts: dict[str, tuple[Path, str]]) -> int
     return 2
 
 
+class JsonLineFilter(io.TextIOBase):
+    """A benchmark's stdout under --json: lines that are JSON objects are held (the last is the
+    result), every other line goes to stderr as soon as it is complete."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.result: str | None = None
+        self._partial = ""
+
+    def writable(self) -> bool:
+        return True
+
+    def write(self, text: str) -> int:
+        *lines, self._partial = (self._partial + text).split("\n")
+        for line in lines:
+            self._take(line)
+        return len(text)
+
+    def flush_partial(self) -> None:
+        """Take a last line that ended without a newline."""
+        if self._partial:
+            self._take(self._partial)
+            self._partial = ""
+
+    def _take(self, line: str) -> None:
+        try:
+            is_result = isinstance(json.loads(line), dict)
+        except ValueError:
+            is_result = False
+        if is_result:
+            self.result = line
+        else:
+            print(line, file=sys.stderr, flush=True)
+
+
 def _run(args: argparse.Namespace) -> int:
-    argv = list(args.script_args)
-    if args.json and "--json" not in argv:
-        argv.append("--json")
+    argv = [a for a in args.script_args if a != "--json"]
+    args.json = args.json or len(argv) < len(args.script_args)
     path: Path = args.bench_path
+    if not args.json:
+        return _call(path, argv)
+    out = JsonLineFilter()
+    try:
+        with contextlib.redirect_stdout(out):
+            rc = _call(path, argv)
+    except SystemExit as exc:  # the script's own argparse rejected its arguments (on stderr)
+        code = exc.code if isinstance(exc.code, int) else 2
+        return console.cli.fail(args, f"bench {path.stem}: bad arguments (see stderr)", code or 2)
+    out.flush_partial()
+    if rc != 0 or out.result is None:
+        why = f"exit code {rc}" if rc != 0 else "no JSON line printed"
+        return console.cli.fail(args, f"bench {path.stem} failed: {why}", rc or 1)
+    print(out.result, flush=True)
+    return 0
+
+
+def _call(path: Path, argv: list[str]) -> int:
     namespace = runpy.run_path(str(path), run_name=f"armimic_bench_{path.stem}")
     return int(namespace["main"](argv) or 0)

@@ -106,9 +106,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sub = p.add_subparsers(dest="episodes_command", metavar="ACTION", required=True)
 
     ls = sub.add_parser("list", help="list episodes")
-    ls.add_argument("--task")
-    ls.add_argument("--modality", choices=MODALITIES)
-    ls.add_argument("--label", choices=LABELS)
+    ls.add_argument("--task", help="only episodes of this task")
+    ls.add_argument("--modality", choices=MODALITIES, help="only episodes of this modality")
+    ls.add_argument("--label", choices=LABELS, help="only episodes with this label")
     ls.add_argument("--trash", action="store_true", help="list the trash instead")
     ls.set_defaults(func=cmd_list)
 
@@ -119,7 +119,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         sp.add_argument("id", help="episode id, or a unique prefix or suffix of it")
         if extra:
             extra(sp)
-        add_common(sp)
+        add_common(sp, data="read")
         sp.set_defaults(func=_one(fn, verb))
 
     one("show", "show one episode", lambda s, a: s.get(a.id), "")
@@ -135,7 +135,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "set (or --append to) an episode's notes",
         lambda s, a: s.note(a.id, a.text, append=a.append),
         "noted",
-        lambda sp: (sp.add_argument("text"), sp.add_argument("--append", action="store_true")),
+        lambda sp: (sp.add_argument("text"), sp.add_argument("--append", action="store_true",
+                                                       help="add to the notes")),
     )
     one(
         "tag",
@@ -143,8 +144,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         lambda s, a: s.tag(a.id, tuple(a.add), tuple(a.remove)),
         "tagged",
         lambda sp: (
-            sp.add_argument("--add", nargs="+", default=[]),
-            sp.add_argument("--remove", nargs="+", default=[]),
+            sp.add_argument("--add", nargs="+", default=[], help="tags to add"),
+            sp.add_argument("--remove", nargs="+", default=[], help="tags to remove"),
         ),
     )
     for action, help_ in (
@@ -153,14 +154,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     ):
         sp = sub.add_parser(action, help=help_)
         sp.add_argument("ids", nargs="+", metavar="ID")
-        add_common(sp)
+        add_common(sp, data="read")
         sp.set_defaults(func=cmd_many, action=action)
     pg = sub.add_parser("purge", help="delete trashed episodes for good")
     pg.add_argument("ids", nargs="*", metavar="ID", help="default: the whole trash")
     pg.add_argument("--yes", action="store_true", help="really delete")
-    add_common(pg)
+    add_common(pg, data="read")
     pg.set_defaults(func=cmd_purge)
     rb = sub.add_parser("rebuild-index", help="rebuild the index from the episode files")
-    add_common(rb)
+    add_common(rb, data="read")
     rb.set_defaults(func=cmd_rebuild)
-    add_common(ls)
+    add_common(ls, data="read")

@@ -7,7 +7,7 @@ import json
 import sys
 from typing import TYPE_CHECKING
 
-from console.cli import add_common, emit
+from console.cli import add_common, emit, positive_int
 from console.cli_common import resolve
 from sessions.paths import data_dir, runs_dir
 
@@ -63,8 +63,9 @@ def run(args: argparse.Namespace) -> int:
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("eval", help="closed-loop rollouts in the mock world")
     p.add_argument("--checkpoint", required=True, help="run folder or name under runs/")
-    p.add_argument("--task", default="pickplace", choices=["pickplace", "stack"])
-    p.add_argument("--rollouts", type=int, default=20)
+    p.add_argument("--task", default="pickplace", choices=["pickplace", "stack"],
+                   help="mock world task")
+    p.add_argument("--rollouts", type=int, default=20, help="how many rollouts")
     p.add_argument("--seed", type=int, default=1000, help="seed of the first rollout")
     p.add_argument(
         "--actions",
@@ -73,7 +74,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="command the joint actions or the TCP poses through IK",
     )
     p.add_argument("--ensemble-m", type=float, default=0.01, help="ensembling weight exp(-m i)")
-    p.add_argument("--threads", type=int, default=1, help="torch CPU threads for inference")
+    p.add_argument("--threads", type=positive_int, default=1,
+                   help="torch CPU threads for inference")
     p.add_argument("--max-time", type=float, default=40.0, help="seconds per rollout")
     add_common(p)
     p.set_defaults(func=run)

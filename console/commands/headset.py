@@ -25,7 +25,7 @@ def register(subparsers: Any) -> None:
     headset = subparsers.add_parser("headset", help="the headset link (WebSocket protocol v1)")
     sub = headset.add_subparsers(dest="headset_command", metavar="ACTION")
     serve = sub.add_parser("serve", help="run the headset link server; print URL and token")
-    add_common(serve)
+    add_common(serve, data="none")
     serve.add_argument("--bind", default="127.0.0.1", help="listen address (default loopback)")
     serve.add_argument("--port", type=int, default=DEFAULT_PORT, help="TCP port (0: any free)")
     serve.add_argument("--token", default=None, help="pairing token (default: a new one)")
@@ -43,7 +43,7 @@ def register(subparsers: Any) -> None:
     headset.set_defaults(func=lambda _args: headset.print_help() or 2)
 
     sim = subparsers.add_parser("headset-sim", help="a simulated headset playing the mock operator")
-    add_common(sim)
+    add_common(sim, data="none")
     sim.add_argument("--url", required=True, help="link URL, e.g. ws://127.0.0.1:8765/ws")
     sim.add_argument("--token", required=True, help="pairing token the server printed")
     sim.add_argument("--task", default="pickplace", help="mock world task, or 'scripted'")

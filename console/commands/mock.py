@@ -17,8 +17,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("preview", help="write PNGs of both camera views during a scripted episode")
     console.cli.add_common(p)
-    p.add_argument("--task", choices=TASKS, default="pickplace")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--task", choices=TASKS, default="pickplace", help="mock world task")
+    p.add_argument("--seed", type=int, default=0, help="mock world seed")
     p.add_argument("--out", required=True, type=Path, help="folder for the PNGs")
     p.add_argument("--moments", type=int, default=5, help="how many moments of the episode")
     p.add_argument("--show-robot", action="store_true", help="also draw the (virtual) robot")
@@ -28,9 +28,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     r = sub.add_parser("replay-check", help="scripted human episodes replayed on the mock robot")
     console.cli.add_common(r)
-    r.add_argument("--task", choices=(*TASKS, "all"), default="all")
+    r.add_argument("--task", choices=(*TASKS, "all"), default="all", help="mock world task")
     r.add_argument("--seeds", type=int, default=100, help="seeds 0..N-1")
-    r.add_argument("--first-seed", type=int, default=0)
+    r.add_argument("--first-seed", type=int, default=0, help="world seed of the first episode")
     r.set_defaults(func=_replay_check)
 
 

@@ -31,6 +31,11 @@ def cmd_replay(args: argparse.Namespace) -> int:
             return 0 if r.success is not False else 1
         if args.robot != "mock":
             return fail(args, "--all replays on the mock world only")
+        if not store.episodes(task=args.task, label=args.label):
+            tasks = sorted({r.task for r in store.episodes()})
+            return fail(args, f"no episodes to replay (task {args.task or 'any'}, label "
+                              f"{args.label or 'any'}); recorded tasks: "
+                              f"{', '.join(tasks) or 'none'}")  # fmt: skip
 
         def progress(r: ReplayResult) -> None:
             if args.json:
@@ -51,15 +56,15 @@ def cmd_replay(args: argparse.Namespace) -> int:
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("replay", help="replay episodes on a robot; success rate on mock")
     p.add_argument("episode", nargs="?", help="episode id or unique prefix")
-    p.add_argument("--robot", choices=ROBOTS, default="mock")
+    p.add_argument("--robot", choices=ROBOTS, default="mock", help="robot to replay on")
     p.add_argument("--hal", default=None, metavar="CONFIG", help="HAL TOML for --robot ur")
     p.add_argument("--all", action="store_true", help="replay every episode (of --task)")
-    p.add_argument("--task", default=None)
+    p.add_argument("--task", default=None, help="with --all: only episodes of this task")
     p.add_argument(
         "--label",
         choices=LABELS,
         default=None,
         help="with --all: only episodes with this label (e.g. success)",
     )
-    add_common(p)
+    add_common(p, data="read")
     p.set_defaults(func=cmd_replay)

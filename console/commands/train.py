@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from console.cli import add_common, emit
+from console.cli import add_common, emit, positive_int
 from console.cli_common import resolve
 from sessions.paths import data_dir, datasets_dir, runs_dir
 
@@ -96,14 +96,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train", help="train an ACT policy on a processed dataset")
     p.add_argument("--dataset", required=True, help="dataset folder or name under datasets/")
     p.add_argument("--out", required=True, help="run folder or name under runs/")
-    p.add_argument("--preset", default="cpu", choices=["paper", "cpu"])
+    p.add_argument("--preset", default="cpu", choices=["paper", "cpu"],
+                   help="model and schedule: the paper's, or small enough for a CPU")
     p.add_argument("--steps", type=int, default=None, help="optimiser steps (default: preset)")
     p.add_argument("--batch", type=int, default=None, help="batch size (default: preset)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
     p.add_argument("--nproc", type=int, default=1, help="processes (GPUs) for DDP via torchrun")
     p.add_argument("--device", default="auto", help="auto | cuda | mps | cpu")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument("--seed", type=int, default=0, help="random seed")
+    p.add_argument("--threads", type=positive_int, default=None, help="torch CPU threads")
     p.add_argument(
         "--pretrained",
         default=None,
