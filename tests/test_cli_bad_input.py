@@ -47,7 +47,7 @@ def filled(parser: argparse.ArgumentParser) -> list[str]:
     for a in parser._actions:
         if isinstance(a, argparse._SubParsersAction) or a.dest == "help":
             continue
-        value = str(a.choices[0]) if a.choices else "1" if a.type is not None else "x"
+        value = str(next(iter(a.choices))) if a.choices else "1" if a.type is not None else "x"
         if a.option_strings and a.required:
             words += [a.option_strings[-1], value]
         elif not a.option_strings and a.nargs not in ("?", "*", argparse.REMAINDER):
@@ -82,12 +82,12 @@ def test_the_walk_finds_every_command_module() -> None:
 
 
 @pytest.mark.parametrize(("path", "parser"), COMMANDS, ids=IDS)
-def test_unknown_option_is_one_json_error(path, parser, capsys) -> None:  # type: ignore[no-untyped-def]
+def test_unknown_option_is_one_json_error(path, parser, capsys) -> None:
     one_json_error(*run([*path, *filled(parser), "--no-such-option", "--json"], capsys))
 
 
 @pytest.mark.parametrize(("path", "parser"), COMMANDS, ids=IDS)
-def test_bad_option_values_are_one_json_error(path, parser, capsys) -> None:  # type: ignore[no-untyped-def]
+def test_bad_option_values_are_one_json_error(path, parser, capsys) -> None:
     for a in options(parser):
         if a.nargs == 0:
             continue
@@ -103,7 +103,7 @@ def test_bad_option_values_are_one_json_error(path, parser, capsys) -> None:  # 
 
 
 @pytest.mark.parametrize(("path", "parser"), COMMANDS, ids=IDS)
-def test_a_file_as_data_dir_is_one_json_error(path, parser, tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
+def test_a_file_as_data_dir_is_one_json_error(path, parser, tmp_path, capsys) -> None:
     if parser.get_default("data_use") in (None, "none"):
         pytest.skip(f"armimic {' '.join(path)} does not use the data folder")
     not_a_folder = tmp_path / "file"
@@ -114,11 +114,11 @@ def test_a_file_as_data_dir_is_one_json_error(path, parser, tmp_path, capsys) ->
 
 
 @pytest.mark.parametrize(("path", "parser"), COMMANDS, ids=IDS)
-def test_every_option_has_help_text(path, parser) -> None:  # type: ignore[no-untyped-def]
+def test_every_option_has_help_text(path, parser) -> None:
     assert [a.option_strings for a in options(parser) if not a.help] == []
 
 
-def test_help_shows_defaults(capsys) -> None:  # type: ignore[no-untyped-def]
+def test_help_shows_defaults(capsys) -> None:
     with pytest.raises(SystemExit):
         main(["record", "--help"])
     out = " ".join(capsys.readouterr().out.split())
@@ -126,14 +126,14 @@ def test_help_shows_defaults(capsys) -> None:  # type: ignore[no-untyped-def]
     assert "(default: None)" not in out and "(default: False)" not in out
 
 
-def test_version(capsys) -> None:  # type: ignore[no-untyped-def]
+def test_version(capsys) -> None:
     with pytest.raises(SystemExit) as exc:
         main(["--version"])
     assert exc.value.code == 0
     assert capsys.readouterr().out.startswith("armimic 0.")
 
 
-def test_bad_threads_is_one_clear_line(capsys) -> None:  # type: ignore[no-untyped-def]
+def test_bad_threads_is_one_clear_line(capsys) -> None:
     for value in ("0", "-2", "many"):
         rc, _, err = run(["train", "--dataset", "d", "--out", "o", "--threads", value], capsys)
         assert rc == 2 and "Traceback" not in err and "--threads" in err
@@ -142,7 +142,7 @@ def test_bad_threads_is_one_clear_line(capsys) -> None:  # type: ignore[no-untyp
         assert "--threads" in str(payload["error"])
 
 
-def test_read_only_commands_create_no_folder(tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
+def test_read_only_commands_create_no_folder(tmp_path, capsys) -> None:
     missing = tmp_path / "typo" / "data"
     for argv in (["episodes", "list"], ["episodes", "show", "x"], ["replay", "--all"]):
         payload = one_json_error(*run([*argv, "--data-dir", str(missing), "--json"], capsys))
@@ -150,7 +150,7 @@ def test_read_only_commands_create_no_folder(tmp_path, capsys) -> None:  # type:
     assert not (tmp_path / "typo").exists()
 
 
-def test_replay_all_of_an_unknown_task_is_an_error(tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
+def test_replay_all_of_an_unknown_task_is_an_error(tmp_path, capsys) -> None:
     data = tmp_path / "data"
     data.mkdir()
     argv = ["replay", "--all", "--task", "UNKNOWN", "--data-dir", str(data), "--json"]
@@ -159,7 +159,7 @@ def test_replay_all_of_an_unknown_task_is_an_error(tmp_path, capsys) -> None:  #
         payload["error"])
 
 
-def test_unwritable_data_dir_is_one_clear_line(tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
+def test_unwritable_data_dir_is_one_clear_line(tmp_path, capsys) -> None:
     """Root may write into any folder, whatever its mode, so as root the folder is one the
     kernel refuses to anyone (sysfs); other users meet the permission check itself."""
     if os.geteuid() == 0:
@@ -191,14 +191,14 @@ def main(argv):
 
 
 @pytest.fixture
-def fake_bench(tmp_path, monkeypatch):  # type: ignore[no-untyped-def]
+def fake_bench(tmp_path, monkeypatch):
     (tmp_path / "fake_thing.py").write_text(FAKE_BENCH)
     monkeypatch.setattr(bench_cmd, "BENCH_DIR", tmp_path)
 
 
 @pytest.mark.parametrize("argv", [["bench", "--json", "fake-thing", "--n", "3"],
                                   ["bench", "fake-thing", "--n", "3", "--json"]])  # fmt: skip
-def test_bench_json_prints_only_the_json_line_of_a_script_without_json(  # type: ignore[no-untyped-def]
+def test_bench_json_prints_only_the_json_line_of_a_script_without_json(
     argv, fake_bench, capsys
 ) -> None:
     rc, out, err = run(argv, capsys)
@@ -206,7 +206,7 @@ def test_bench_json_prints_only_the_json_line_of_a_script_without_json(  # type:
     assert "metric  value" in err  # the table still reaches the operator, on stderr
 
 
-def test_bench_json_bad_script_arguments_are_one_json_error(fake_bench, capsys) -> None:  # type: ignore[no-untyped-def]
+def test_bench_json_bad_script_arguments_are_one_json_error(fake_bench, capsys) -> None:
     payload = one_json_error(*run(["bench", "--json", "fake-thing", "--n", "x"], capsys))
     assert payload["code"] == 2 and "fake_thing" in str(payload["error"])
 
