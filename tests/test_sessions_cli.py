@@ -59,6 +59,8 @@ def test_record_list_replay(tmp_path, capsys):
     assert final["replayed"] == 1 and final["results"][0]["success"] is True
     assert main(["replay", rows[0].id[:22], *common]) == 0
     assert json.loads(capsys.readouterr().out)["id"] == rows[0].id
+    assert main(["replay", "--all", "--task", "UNKNOWN", *common]) == 2
+    assert "recorded tasks: pickplace" in json.loads(capsys.readouterr().out)["error"]
     assert main(["replay", "nope", *common]) == 2  # under --json the error is JSON on stdout
     assert "no episode with id 'nope'" in json.loads(capsys.readouterr().out)["error"]
     # a failed replay says why: here the gripper is closed from the start and never opens
