@@ -1,12 +1,17 @@
 """Sustained recording benchmark: 640x480 colour + depth + egocentric JPEG at rising rates.
 
 For each rate the recorder is fed real-time samples (a paced loop, as the live session does) for
-``--seconds``; reported: CPU seconds per second of recording (whole process: JPEG encoding, zstd,
-writes), dropped samples, file size as MB per minute, and the highest rate sustained without a
-drop. Frames are rendered once by the mock world (realistic texture and depth noise), then cycled.
-On a shared machine the figures are noisy: run it alone, and more than once.
+``--seconds``; reported: CPU seconds per second of recording (whole process: JPEG and PNG
+encoding, the foxglove views, zstd, writes), dropped samples, file size as MB per minute, and the
+highest rate sustained without a drop. Frames are rendered once by the mock world, then cycled,
+with two kinds of depth (``--depth``): ``noisy``, the mock's D435-like noise (independent per
+pixel, about 4.6 bits of entropy per pixel at 1.2 m: no lossless coder gets below ~170 kB a
+frame), and ``ideal``, the noise-free depth (an upper bound on how well real, spatially correlated
+depth compresses). The size target (60 MB/min at 10 Hz) is checked for each. Also timed: the
+writer-thread cost per frame of the depth PNG and of the foxglove views (robot and hand scenes,
+joint states). On a shared machine the figures are noisy: run it alone, and more than once.
 
-    armimic bench recording [--seconds 5] [--rates 10,20,30,45,60] [--json]
+    armimic bench recording [--seconds 5] [--rates 10,20,30,45,60] [--depth noisy,ideal] [--json]
 """
 
 from __future__ import annotations
@@ -17,7 +22,7 @@ import json
 import os
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -35,12 +40,16 @@ from sessions.recorder import (
 )
 from sessions.store import EpisodeStore
 
+TARGET_MB_PER_MIN = 60.0
+DEPTH_KINDS = ("noisy", "ideal")
 
-def render_frames(n: int, seed: int = 0) -> tuple[list[RgbdFrame], list[EgocentricImage]]:
+
+def render_frames(n: int, seed: int = 0, depth_noise: bool = True
+                  ) -> tuple[list[RgbdFrame], list[EgocentricImage]]:  # fmt: skip
     """n external RGB-D frames and egocentric JPEGs of a moving mock scene (640x480)."""
     from hal.mock.world import MockWorld, WorldConfig
 
-    world = MockWorld(WorldConfig(seed=seed, width=640, height=480))
+    world = MockWorld(WorldConfig(seed=seed, width=640, height=480, depth_noise=depth_noise))
     ext, ego = [], []
     for _ in range(n):
         world.step(0.4)
@@ -90,40 +99,88 @@ def run_rate(store: EpisodeStore, rate_hz: float, seconds: float, ext: list[Rgbd
     }  # fmt: skip
 
 
+def time_writer_parts(ext: list[RgbdFrame], n: int = 40) -> dict[str, float]:
+    """Median writer-thread cost per frame [ms] of the depth PNG and of the foxglove views."""
+    from sessions import scene, schema
+
+    def median_ms(fn: Callable[[int], object]) -> float:
+        ts = []
+        for i in range(n):
+            t = time.perf_counter()
+            fn(i)
+            ts.append(time.perf_counter() - t)
+        return float(np.median(ts) * 1e3)
+
+    hand = np.random.default_rng(0).normal(0.0, 0.05, (25, 3))
+    return {
+        "depth_png_ms": median_ms(lambda i: schema.depth_image(
+            0, "cam_ext", ext[i % len(ext)].depth).SerializeToString()),
+        "views_ms": median_ms(lambda i: (
+            scene.robot_scene(0, np.full(6, 0.01 * i), 0.5, "tracking").SerializeToString(),
+            scene.hand_scene(0, hand).SerializeToString(),
+            scene.joint_states(0, np.full(6, 0.01 * i), 0.5).SerializeToString())),
+        "cloud_ms": median_ms(lambda i: scene.depth_cloud(
+            0, ext[i % len(ext)].depth, ext[0].intrinsics, ext[0].depth_scale
+        ).SerializeToString()),
+    }  # fmt: skip
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="armimic bench recording", description=__doc__.split("\n")[0])
     p.add_argument("--seconds", type=float, default=5.0, help="recording time per rate [s]")
     p.add_argument("--rates", default="10,20,30,45,60,90", help="comma-separated rates [Hz]")
+    p.add_argument("--depth", default=",".join(DEPTH_KINDS),
+                   help="comma-separated depth kinds: noisy (mock D435 noise), ideal (none)")
     p.add_argument("--data-dir", default=None, help="where to write (default: a temp folder)")
     p.add_argument("--json", action="store_true", help="print only the JSON line")
     args = p.parse_args(argv)
     rates = [float(r) for r in args.rates.split(",") if r.strip()]
+    kinds = [k.strip() for k in args.depth.split(",") if k.strip()]
     if not rates or min(rates) <= 0 or args.seconds <= 0:
         p.error("--rates must be positive numbers and --seconds > 0")
-    ext, ego = render_frames(8)
+    if not kinds or any(k not in DEPTH_KINDS for k in kinds):
+        p.error(f"--depth must list some of {', '.join(DEPTH_KINDS)}, got {args.depth!r}")
+    rows, parts, sizes = [], {}, {}
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(args.data_dir or tmp)
         with EpisodeStore(root) as store:
-            rows = [run_rate(store, r, args.seconds, ext, ego) for r in rates]
-    sustained = [r["rate_hz"] for r in rows if r["drops"] == 0]
+            for kind in kinds:
+                ext, ego = render_frames(8, depth_noise=kind == "noisy")
+                parts[kind] = time_writer_parts(ext)
+                kind_rows = [{"depth": kind, **run_rate(store, r, args.seconds, ext, ego)}
+                             for r in rates]  # fmt: skip
+                at10 = next((r for r in kind_rows if r["rate_hz"] == 10.0), kind_rows[0])
+                sizes[kind] = at10["mb_per_min"]
+                rows += kind_rows
+    sustained = [r["rate_hz"] for r in rows if r["drops"] == 0 and r["depth"] == kinds[0]]
     best = max(sustained) if sustained else 0.0
     at10 = next((r for r in rows if r["rate_hz"] == 10.0), rows[0])
-    per_sample = float(np.median([r["cpu_ms_per_sample"] for r in rows]))
+    per_sample = float(np.median([r["cpu_ms_per_sample"] for r in rows if r["depth"] == kinds[0]]))
     capacity = 1e3 / per_sample if per_sample > 0 else float("inf")
+    holds = {k: bool(v <= TARGET_MB_PER_MIN) for k, v in sizes.items()}
     if not args.json:
-        print(f"{'rate Hz':>8} {'samples':>8} {'drops':>6} {'CPU s/s':>8} {'ms/sample':>9} "
-              f"{'MB/min':>8} {'late':>5}")
+        print(f"{'depth':>6} {'rate Hz':>8} {'samples':>8} {'drops':>6} {'CPU s/s':>8} "
+              f"{'ms/sample':>9} {'MB/min':>8} {'late':>5}")
         for r in rows:
-            print(f"{r['rate_hz']:8.0f} {r['samples']:8d} {r['drops']:6d} {r['cpu_s_per_s']:8.2f} "
-                  f"{r['cpu_ms_per_sample']:9.1f} {r['mb_per_min']:8.1f} {r['loop_late']:5d}")
-        print(f"highest rate without drops: {best:.0f} Hz (target >= 30); at "
-              f"{at10['rate_hz']:.0f} Hz: {at10['cpu_s_per_s']:.2f} CPU s/s, "
-              f"{at10['mb_per_min']:.0f} MB/min; {per_sample:.1f} CPU ms per sample, i.e. ~"
-              f"{capacity:.0f} Hz on one free core; load average {os.getloadavg()[0]:.1f} on "
-              f"{os.cpu_count()} CPUs: on a shared machine these figures are noisy")
+            print(f"{r['depth']:>6} {r['rate_hz']:8.0f} {r['samples']:8d} {r['drops']:6d} "
+                  f"{r['cpu_s_per_s']:8.2f} {r['cpu_ms_per_sample']:9.1f} "
+                  f"{r['mb_per_min']:8.1f} {r['loop_late']:5d}")
+        for k in kinds:
+            print(f"{k} depth: {sizes[k]:.0f} MB/min at {at10['rate_hz']:.0f} Hz (target <= "
+                  f"{TARGET_MB_PER_MIN:.0f}: {'holds' if holds[k] else 'MISSED'}); writer per "
+                  f"frame: depth PNG {parts[k]['depth_png_ms']:.1f} ms, foxglove views "
+                  f"{parts[k]['views_ms']:.2f} ms, cloud {parts[k]['cloud_ms']:.1f} ms (1 Hz)")
+        print(f"highest rate without drops ({kinds[0]} depth): {best:.0f} Hz (target >= 30); "
+              f"at {at10['rate_hz']:.0f} Hz: {at10['cpu_s_per_s']:.2f} CPU s/s; {per_sample:.1f} "
+              f"CPU ms per sample, i.e. ~{capacity:.0f} Hz on one free core; load average "
+              f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs: on a shared machine these "
+              "figures are noisy")
     print(json.dumps({"bench": "recording", "max_rate_without_drops_hz": best,
                       "cpu_s_per_s_at_10hz": at10["cpu_s_per_s"],
-                      "mb_per_min_at_10hz": at10["mb_per_min"], "cpu_ms_per_sample": per_sample,
+                      "mb_per_min_at_10hz": at10["mb_per_min"],
+                      "mb_per_min_at_10hz_by_depth": sizes,
+                      "target_mb_per_min": TARGET_MB_PER_MIN, "target_holds_by_depth": holds,
+                      "writer_ms_per_frame_by_depth": parts, "cpu_ms_per_sample": per_sample,
                       "capacity_hz_one_core": capacity, "load_average": os.getloadavg()[0],
                       "rows": rows}))  # fmt: skip
     return 0

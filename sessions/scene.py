@@ -34,7 +34,7 @@ ROBOT_HELD = (0.90, 0.15, 0.15, 0.9)
 HAND_COLOR = (1.0, 0.75, 0.3, 1.0)
 #: Cloud downsampling: every CLOUD_STRIDE-th pixel, then one point per CLOUD_VOXEL_M voxel, up
 #: to CLOUD_MAX_RANGE_M from the camera (as far as the collision environment looks, 2 m).
-CLOUD_STRIDE, CLOUD_VOXEL_M, CLOUD_MAX_RANGE_M = 2, 0.02, 2.0
+CLOUD_STRIDE, CLOUD_VOXEL_M, CLOUD_MAX_RANGE_M = 4, 0.02, 2.0
 
 
 def _bones() -> list[int]:

@@ -190,3 +190,52 @@ def test_older_files_with_monotonic_log_time_read_identically(tmp_path):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
     assert a.depth is not None and b.depth is not None and np.array_equal(a.depth, b.depth)
     assert a.gaps == b.gaps and a.segments == b.segments and a.pauses == b.pauses
+
+
+def test_episodes_open_prints_the_file_and_how_to_view_it(tmp_path, capsys):
+    from console.cli import main
+
+    with EpisodeStore(tmp_path) as store:
+        rec = record_episode(store, n=3)
+        path = store.file_path(rec).resolve()
+    d = ["--data-dir", str(tmp_path)]
+    assert main(["episodes", "open", rec.id[-4:], *d, "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["id"] == rec.id and out["path"] == str(path)
+    assert out["size_bytes"] == path.stat().st_size
+    assert out["view"]["app"] == "https://app.foxglove.dev"
+    assert out["view"]["copy"].startswith("scp ") and out["view"]["copy"].endswith(f":{path} .")
+    assert out["view"]["layout"].endswith("docs/foxglove-layout.json")
+    assert main(["episodes", "open", rec.id, *d]) == 0
+    text = capsys.readouterr().out.splitlines()
+    assert text[0] == str(path) and "Open local file" in text[2]
+    assert main(["episodes", "open", "no-such-episode", *d]) != 0
+
+
+def test_the_foxglove_layout_shows_topics_the_recorder_writes(tmp_path):
+    layout = json.loads((Path(__file__).resolve().parents[1] / "docs" / "foxglove-layout.json"
+                         ).read_text())  # fmt: skip
+    with EpisodeStore(tmp_path) as store:
+        rec = record_episode(store, n=4, pause=(1, 2))  # a pause: a line on /log
+        written = {t for t, *_ in messages(store.file_path(rec))}
+    cfg = layout["configById"]
+    shown = {t for c in cfg.values() for t in c.get("topics", {}) if c["topics"][t]["visible"]}
+    shown |= {c["imageMode"]["imageTopic"] for c in cfg.values() if "imageTopic" in
+              c.get("imageMode", {})}  # fmt: skip
+    shown |= {p["value"].split(".")[0] for c in cfg.values() for p in c.get("paths", [])}
+    shown |= {c["topicToRender"] for c in cfg.values() if "topicToRender" in c}
+    assert shown - written == set(), shown - written
+    assert {schema.ROBOT_SCENE, schema.HAND_SCENE, schema.EXT_CLOUD, schema.LOG} <= shown
+
+
+def _leaves(node: object) -> set[str]:
+    if isinstance(node, str):
+        return {node}
+    assert isinstance(node, dict)
+    return _leaves(node["first"]) | _leaves(node["second"])
+
+
+def test_every_layout_panel_is_placed():
+    layout = json.loads((Path(__file__).resolve().parents[1] / "docs" / "foxglove-layout.json"
+                         ).read_text())  # fmt: skip
+    assert _leaves(layout["layout"]) == set(layout["configById"])

@@ -1,12 +1,15 @@
-"""`armimic episodes list|show|label|note|tag|delete|restore|purge|rebuild-index`: the episode
-index of the data folder (see docs/recording.md)."""
+"""`armimic episodes list|show|open|label|note|tag|delete|restore|purge|rebuild-index`: the
+episode index of the data folder (see docs/recording.md; `open`: docs/foxglove.md)."""
 
 from __future__ import annotations
 
 import argparse
+import getpass
+import socket
 import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 from console.cli import add_common, emit
@@ -58,6 +61,38 @@ def _one(fn: Callable[[EpisodeStore, argparse.Namespace], EpisodeRecord], verb: 
         return 0
 
     return run
+
+
+FOXGLOVE_APP = "https://app.foxglove.dev"
+#: The Foxglove layout of docs/foxglove.md (present in a source checkout).
+LAYOUT = Path(__file__).resolve().parents[2] / "docs" / "foxglove-layout.json"
+
+
+def view_instructions(path: Path) -> dict[str, Any]:
+    """How to look at an episode file in Foxglove from the machine the operator sits at."""
+    remote = f"{getpass.getuser()}@{socket.gethostname()}:{path}"
+    return {
+        "app": FOXGLOVE_APP,
+        "copy": f"scp {remote} .",
+        "desktop": f"foxglove-studio {path.name}",
+        "layout": str(LAYOUT) if LAYOUT.exists() else None,
+        "steps": [f"copy the file to your machine: scp {remote} .",
+                  f"open {FOXGLOVE_APP} (or the Foxglove desktop app), choose "
+                  f"'Open local file(s)...' and pick {path.name}",
+                  "import the layout docs/foxglove-layout.json (Layout menu > Import from file)"],
+    }  # fmt: skip
+
+
+@guarded
+def cmd_open(args: argparse.Namespace) -> int:
+    with open_store(args) as store:
+        r = store.get(args.id)
+        path = store.file_path(r).resolve()
+        view = view_instructions(path)
+        size = path.stat().st_size if path.exists() else None
+        text = "\n".join([str(path), *(f"  {i}. {s}" for i, s in enumerate(view["steps"], 1))])
+        emit(args, {"id": r.id, "path": str(path), "size_bytes": size, "view": view}, text)
+    return 0
 
 
 @guarded
@@ -123,6 +158,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         sp.set_defaults(func=_one(fn, verb))
 
     one("show", "show one episode", lambda s, a: s.get(a.id), "")
+    op = sub.add_parser("open", help="print an episode's file and how to view it in Foxglove")
+    op.add_argument("id", help="episode id, or a unique prefix or suffix of it")
+    add_common(op, data="read")
+    op.set_defaults(func=cmd_open)
     one(
         "label",
         "label an episode",
