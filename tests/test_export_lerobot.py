@@ -271,6 +271,8 @@ def test_bad_input_gives_one_clear_error(
     assert rc == 2 and "--repo-id" in err["error"]
 
     export_lerobot(dataset, out, "lab/x")
+    rc, err, _ = cli(capsys, "export", "lerobot", "--dataset", "nosuch", "--out", str(out))
+    assert rc == 2 and "no dataset" in err["error"]  # the source is checked first
     rc, err, _ = cli(capsys, "export", "lerobot", "--dataset", str(dataset), "--out", str(out))
     assert rc == 2 and "not empty" in err["error"] and "--force" in err["error"]
     rc, summary, _ = cli(capsys, "export", "lerobot", "--dataset", str(dataset), "--out",

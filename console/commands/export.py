@@ -84,12 +84,12 @@ def run(args: argparse.Namespace) -> int:
     repo_id = args.repo_id or f"armimic/{out.name}"
     if not REPO_ID.match(repo_id):
         return fail(args, f"--repo-id {repo_id!r}: must be a Hub name owner/name")
-    check_out(out, args.force)
-    if args.dataset:
-        dataset = resolve(args.dataset, datasets_dir(root))
-        if not (dataset / "manifest.json").is_file():
-            return fail(args, f"--dataset {args.dataset!r}: no dataset at {dataset}; "
-                              f"{known_datasets(root)}")  # fmt: skip
+    dataset = resolve(args.dataset, datasets_dir(root)) if args.dataset else None
+    if dataset is not None and not (dataset / "manifest.json").is_file():
+        return fail(args, f"--dataset {args.dataset!r}: no dataset at {dataset}; "
+                          f"{known_datasets(root)}")  # fmt: skip
+    check_out(out, args.force)  # before any processing
+    if dataset is not None:
         result: ExportSummary | str = export_lerobot(
             dataset, out, repo_id, args.codec, args.robot_line, args.force,
             progress(args, "exported"),
