@@ -229,7 +229,7 @@ def _write_tasks(path: Path, tasks: list[str]) -> None:
 def _card(repo_id: str, info: dict[str, Any]) -> str:
     """README.md with the Hub dataset-card front matter LeRobot writes (card_template.md)."""
     return (
-        "---\nlicense: apache-2.0\ntask_categories:\n- robotics\ntags:\n- LeRobot\n- ARMimic\n"
+        "---\ntask_categories:\n- robotics\ntags:\n- LeRobot\n- ARMimic\n"
         "configs:\n- config_name: default\n  data_files: data/*/*.parquet\n---\n\n"
         f"# {repo_id}\n\nARMimic demonstrations exported as a LeRobotDataset {CODEBASE_VERSION} "
         "(see the ARMimic console's docs/lerobot.md).\n\n"
