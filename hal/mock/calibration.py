@@ -26,7 +26,7 @@ from core.board import (
     marker_texture,
     texture_origin_m,
 )
-from core.ik import ik_solutions
+from core.ik import ik_solutions, start_solution
 from core.kinematics import fk
 from core.poses import translation
 from core.robot import GRIPPER
@@ -45,10 +45,10 @@ BOARD_LIFT_M = 0.0003
 #: Texture resolution of the rendered sheet and marker [px/m] (0.25 mm texels).
 TEXTURE_PX_PER_M = 4000.0
 #: The gripper marker's quiet zone around the black square [m].
-MARKER_QUIET_M = 0.005
+MARKER_QUIET_M = 0.008
 #: The marker plate on the gripper, in tool0: on the body's -y side, facing out (-y of tool0).
 T_TOOL0_MARKER = pose(np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]]),
-                      (0.0, -(GRIPPER.body_radius + 0.006), 0.06))  # fmt: skip
+                      (0.0, -(GRIPPER.body_radius + 0.006), 0.045))  # fmt: skip
 #: The pointer the freedrive touches the board with: the closed fingertips' end, in tool0 (a
 #: TCP for ``core.kinematics.fk``), 10 mm beyond the grasp TCP.
 POINTER_TCP = translation(0.0, 0.0, GRIPPER.body_length + GRIPPER.finger_length)
@@ -124,8 +124,8 @@ def board_points_world(T_world_board: FloatArray, points_board: FloatArray) -> F
 
 
 # ----------------------------------------------------------------------- hand-eye poses
-def handeye_poses(T_world_base: FloatArray, T_world_cam: FloatArray, n: int = 10,
-                  q_ref: FloatArray | None = None) -> list[FloatArray]:  # fmt: skip
+def handeye_poses(T_world_base: FloatArray, T_world_cam: FloatArray,
+                  n: int = 10) -> list[FloatArray]:  # fmt: skip
     """``n`` distinct arm configurations [rad] (>= 8 for a hand-eye solve) over the table, the
     gripper marker turned towards the camera, with tilts about different axes so the rotations
     between them are well spread. Each is reachable and faces the marker within 60 deg of the
@@ -134,14 +134,13 @@ def handeye_poses(T_world_base: FloatArray, T_world_cam: FloatArray, n: int = 10
         raise ValueError(f"handeye_poses: n must be >= 1, got {n}")
     base_xy = T_world_base[:2, 3]
     cam = T_world_cam[:3, 3]
-    ref = fk_ref = np.array([0.0, -1.9, 1.9, -1.6, -1.57, 0.0]) if q_ref is None else q_ref
     out: list[FloatArray] = []
     offsets = [(-0.24, 0.10), (-0.20, 0.22), (-0.10, 0.28), (-0.28, -0.02), (-0.14, 0.16),
                (-0.22, -0.12), (-0.06, 0.22), (-0.30, 0.14), (-0.16, 0.04), (-0.12, 0.30),
                (-0.26, 0.20), (-0.18, -0.06)]  # fmt: skip
     tilts = [(20, 0), (0, 20), (-20, 0), (0, -20), (15, 15), (-15, 15), (15, -15), (-15, -15),
              (25, 5), (5, 25), (-25, -5), (-5, -25)]  # fmt: skip
-    heights = [0.16, 0.22, 0.28, 0.19, 0.25]
+    heights = [0.30, 0.36, 0.42, 0.33, 0.39]  # tool0 [m]: the fingertips 0.16 m lower
     for i, ((dx, dy), (ax, ay)) in enumerate(zip(offsets, tilts, strict=True)):
         p = np.array([base_xy[0] + dx, base_xy[1] + dy, heights[i % len(heights)]])
         down = axis_angle(np.array([1.0, 0.0, 0.0]), np.deg2rad(ax)) @ axis_angle(
@@ -156,12 +155,11 @@ def handeye_poses(T_world_base: FloatArray, T_world_cam: FloatArray, n: int = 10
         normal = T_world_tool0[:3, :3] @ T_TOOL0_MARKER[:3, 2]  # into the plate
         if -normal @ (to_cam / np.linalg.norm(to_cam)) < np.cos(np.deg2rad(60)):
             continue
-        sols = ik_solutions(inv(T_world_base) @ T_world_tool0, None, q_ref=ref)
-        if len(sols) == 0:
+        # elbow up, the posture nearest home: joint moves between these stay above the table
+        q = start_solution(inv(T_world_base) @ T_world_tool0, None)
+        if q is None:
             continue
-        q = sols[int(np.argmin(np.abs(sols - fk_ref).max(axis=1)))]
         out.append(np.asarray(q, dtype=np.float64))
-        ref = q
         if len(out) == n:
             return out
     raise ValueError(f"handeye_poses: only {len(out)} of {n} poses reachable with the marker "

@@ -15,17 +15,20 @@ next take whatever the console answers.
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Sequence
 from functools import partial
 
 import numpy as np
 
+from core.board import FINGERTIP_RADIUS_M
 from core.kinematics import fk
 from core.robot import DEFAULT_TCP
-from hal.mock.geometry import pose, rot_z
+from hal.mock.geometry import pose, rot_y, rot_z
 from hal.mock.hand import APERTURE_MAX, T_PINCH_WRIST
 from hal.mock.motion import Stroke
 from hal.mock.operator_plan import (
     OPEN,
+    R_NATURAL,
     REST_PINCH_XYZ,
     Move,
     OperatorStyle,
@@ -48,6 +51,16 @@ REACTION_S = 0.3
 ABANDON_AFTER_S = 15.0
 #: After a realign, how long [s] the operator holds still at the held pose for tracking to resume.
 REALIGN_WAIT_S = 3.0
+#: Touch routine: thumb–index opening [m] and forward tilt [rad] of the pointing hand (the index
+#: tip lowest), hover height [m] above a point, settling time [s] still on the point before the
+#: trigger, and how long [s] the trigger is held.
+TOUCH_APERTURE = 0.05
+TOUCH_TILT = np.deg2rad(35.0)
+TOUCH_HOVER_M = 0.05
+TOUCH_SETTLE_S = 0.6
+TOUCH_PRESS_S = 0.25
+#: Time constant [s] of the head leaning towards (and back from) a close look.
+LEAN_TAU_S = 0.35
 
 
 class TaskOperator:
@@ -103,6 +116,7 @@ class TaskOperator:
         self._red_since_s: float | None = None
         self._move_end_s = 0.0
         self._gaze_target: FloatArray = REST_PINCH_XYZ.copy()
+        self._lean = np.zeros(3)
 
     # ------------------------------------------------------------- feedback
     def on_feedback(self, feedback: Feedback) -> None:
@@ -118,7 +132,7 @@ class TaskOperator:
         state = feedback.state
         self._recording = feedback.recording
         self._feedback_state = state
-        if self.abandoned:
+        if self.abandoned or self.routine_active:
             return
         if state is FeedbackState.TRACKING:
             self._last_tracking_pose = self.T_world_pinch.copy()
@@ -187,8 +201,10 @@ class TaskOperator:
     # ----------------------------------------------------------------- time
     def step(self, t_s: float) -> None:
         """Advance to absolute world time ``t_s`` [s] (non-decreasing)."""
-        if self._feedback_state is not FeedbackState.TRACKING and not self.done:
-            self.not_tracking_s += max(t_s - self._t_s, 0.0)
+        dt_s = max(t_s - self._t_s, 0.0)
+        if (self._feedback_state is not FeedbackState.TRACKING and not self.done
+                and not self.routine_active):  # fmt: skip
+            self.not_tracking_s += dt_s
         self._t_s = t_s
         if not self.abandoned and self.not_tracking_s > self.abandon_after_s:
             self._abandon()
@@ -204,7 +220,8 @@ class TaskOperator:
             self.T_world_pinch, self.aperture = m.stroke.at(local)
             in_hold = local >= m.stroke.duration_s
             pressed = m.press if in_hold else None
-            self.controller = ControllerState(x=pressed == "x", y=pressed == "y")
+            self.controller = ControllerState(trigger=1.0 if pressed == "trigger" else 0.0,
+                                              x=pressed == "x", y=pressed == "y")  # fmt: skip
             self.recording_started |= pressed == "y"
             end = m.t_start_s + m.stroke.duration_s + m.hold_s
             if t_s < end:
@@ -218,6 +235,7 @@ class TaskOperator:
                 self.controller = ControllerState()
                 self.done = m.press == "x"
         self._track_gaze()
+        self._track_lean(dt_s)
 
     def _holding_for_tracking(self, m: Move, t_s: float) -> bool:
         """After a realign, wait (up to REALIGN_WAIT_S) until feedback says tracking again."""
@@ -239,7 +257,78 @@ class TaskOperator:
                           float(np.clip(a1, 0.0, APERTURE_MAX)), m.bulge)  # fmt: skip
         m.t_start_s = t_s
         self._current = m
-        self._gaze_target = T1[:3, 3]
+        self._gaze_target = T1[:3, 3] if m.gaze is None else np.array(m.gaze, dtype=np.float64)
+
+    # ------------------------------------------------------------- routines
+    @property
+    def routine_active(self) -> bool:
+        """True while a calibration routine (touch or look) runs."""
+        return (self._current is not None and self._current.routine) or any(
+            m.routine for m in self._queue)  # fmt: skip
+
+    def begin_touch_routine(self, points_world: Sequence[FloatArray] | FloatArray,
+                            normal_world: FloatArray | None = None) -> None:  # fmt: skip
+        """Touch each surface point (N, 3) [m, world] in turn with the right index tip, as a
+        person told "touch ring 1, then press the trigger" does: move above it, come down
+        slowly until the tip's centre is FINGERTIP_RADIUS_M above the surface (along
+        ``normal_world``, default up), hold still TOUCH_SETTLE_S, press the left controller's
+        trigger for TOUCH_PRESS_S (one rising edge per point), lift off. Afterwards the hand
+        goes back to rest and the interrupted task carries on. Feedback is ignored meanwhile."""
+        pts = np.asarray(points_world, dtype=np.float64).reshape(-1, 3)
+        if len(pts) == 0 or not np.all(np.isfinite(pts)):
+            raise ValueError(f"begin_touch_routine: need finite (N, 3) points, got {pts.shape}")
+        n = np.array((0.0, 0.0, 1.0) if normal_world is None else normal_world, dtype=np.float64)
+        n /= np.linalg.norm(n)
+        R = R_NATURAL @ rot_y(TOUCH_TILT)
+        index_in_pinch = np.array([-0.5 * TOUCH_APERTURE, 0.0, 0.0])
+
+        def pinch_at(tip: FloatArray) -> FloatArray:
+            return pose(R, tip - R @ index_in_pinch)
+
+        moves: list[Move] = []
+        for p in pts:
+            on = pinch_at(p + FINGERTIP_RADIUS_M * n)
+            hover = pinch_at(p + (FINGERTIP_RADIUS_M + TOUCH_HOVER_M) * n)
+            moves += [
+                Move("touch-approach", partial(np.copy, hover), TOUCH_APERTURE,
+                     speed_factor=0.8, min_duration_s=0.5, routine=True),
+                Move("touch-descend", partial(np.copy, on), TOUCH_APERTURE, speed_factor=0.25,
+                     min_duration_s=0.6, hold_s=TOUCH_SETTLE_S, routine=True),
+                Move("touch-press", partial(np.copy, on), TOUCH_APERTURE, min_duration_s=0.0,
+                     hold_s=TOUCH_PRESS_S, press="trigger", routine=True),
+                Move("touch-lift", partial(np.copy, hover), TOUCH_APERTURE, speed_factor=0.6,
+                     min_duration_s=0.4, routine=True),
+            ]  # fmt: skip
+        self._begin_routine(moves)
+
+    def begin_look_routine(self, points_world: Sequence[FloatArray] | FloatArray,
+                           dwell_s: float = 1.5, view_m: float = 0.45) -> None:  # fmt: skip
+        """Look closely at each point (N, 3) [m, world] in turn, the hand at rest: lean the head
+        to ``view_m`` [m] from it and hold the gaze ``dwell_s`` [s] (for headset images of the
+        board); then back over the body and on with the task."""
+        pts = np.asarray(points_world, dtype=np.float64).reshape(-1, 3)
+        if len(pts) == 0 or not np.all(np.isfinite(pts)) or not dwell_s > 0 or not view_m > 0:
+            raise ValueError("begin_look_routine: need finite (N, 3) points, dwell_s > 0 and "
+                             f"view_m > 0, got {pts.shape}, {dwell_s}, {view_m}")  # fmt: skip
+        rest = partial(rest_pose, self.style)
+        self._begin_routine([Move("look", rest, OPEN, min_duration_s=0.4, hold_s=dwell_s,
+                                  gaze=p.copy(), view_m=view_m, routine=True)
+                             for p in pts])  # fmt: skip
+
+    def _begin_routine(self, moves: list[Move]) -> None:
+        rest = partial(rest_pose, self.style)
+        moves.append(Move("routine-done", rest, OPEN, min_duration_s=0.6, hold_s=0.2,
+                          routine=True))  # fmt: skip
+        pending = [m for m in self._queue if not m.routine]
+        if self._current is not None and not self._current.routine:
+            self._current.stroke = None
+            pending.insert(0, self._current)
+        self.controller = ControllerState()
+        self._queue = deque([*moves, *pending])
+        self._current = None
+        self._move_end_s = self._t_s
+        self.done = False
+        self._begin(self._queue.popleft(), self._t_s)
 
     @property
     def phase(self) -> str:
@@ -258,12 +347,25 @@ class TaskOperator:
     def _track_gaze(self) -> None:
         self._gaze += 0.08 * (self._gaze_target - self._gaze)
 
+    def _track_lean(self, dt_s: float) -> None:
+        """Lean the head towards a close look (``Move.view_m``), or back over the body."""
+        m = self._current
+        target = np.zeros(3)
+        if m is not None and m.view_m is not None:
+            eye = self._body_eye()
+            away = eye - self._gaze_target
+            target = self._gaze_target + away * (m.view_m / np.linalg.norm(away)) - eye
+        self._lean += (1.0 - np.exp(-dt_s / LEAN_TAU_S)) * (target - self._lean)
+
+    def _body_eye(self) -> FloatArray:
+        sway = 0.01 * np.sin(2 * np.pi * 0.23 * self._t_s + self._tremor_phase[0])
+        return np.array([BODY_XY[0] + 0.05, BODY_XY[1] + sway, HEAD_Z])
+
     @property
     def T_world_head(self) -> FloatArray:
         """Head pose: x = gaze direction (horizontal part), y left, z up; pitched down to look
         at where the hand is going, with a slight sway."""
-        sway = 0.01 * np.sin(2 * np.pi * 0.23 * self._t_s + self._tremor_phase[0])
-        eye = np.array([BODY_XY[0] + 0.05, BODY_XY[1] + sway, HEAD_Z])
+        eye = self._body_eye() + self._lean
         d = self._gaze - eye
         yaw = np.arctan2(d[1], d[0])
         pitch = np.arctan2(-d[2], np.hypot(d[0], d[1]))

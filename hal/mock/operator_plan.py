@@ -51,7 +51,11 @@ class OperatorStyle:
 class Move:
     """One step of the plan. target() gives the pinch pose to reach (evaluated when the move
     starts, so it sees the world as it is then); hold_s: dwell after reaching; press: button held
-    down during the dwell; exercise: part of a deliberately infeasible motion."""
+    down during the dwell ('x', 'y' or 'trigger' of the left controller); exercise: part of a
+    deliberately infeasible motion. gaze: where the head looks during the move (world [m];
+    default: the move's target); view_m: lean the head to this distance [m] from the gaze point
+    (None: the head stays over the body); routine: part of a calibration routine (feedback and
+    the give-up clock are ignored during it)."""
 
     label: str
     target: Callable[[], FloatArray]
@@ -65,6 +69,9 @@ class Move:
     retries: int = 0
     stroke: Stroke | None = None
     t_start_s: float = 0.0
+    gaze: FloatArray | None = None
+    view_m: float | None = None
+    routine: bool = False
 
 
 def rest_pose(style: OperatorStyle) -> FloatArray:

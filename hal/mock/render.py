@@ -343,11 +343,10 @@ class Frame:
         if len(vi) == 0:
             return
         zb[vi, ui] = depth[vi, ui]
-        # one level for the whole quad: the median pixel footprint on the plane [m], the
-        # geometric mean of its foreshortened and its full side
+        # one level for the whole quad: texels no larger than the median pixel's footprint on
+        # the plane across the foreshortening (its short side) [m]
         k = self.cam.intrinsics
-        cos = abs(float(n @ o)) / float(np.linalg.norm(o))
-        footprint = float(np.median(z)) / (0.5 * (k.fx + k.fy) * np.sqrt(max(cos, 1e-3)))
+        footprint = float(np.median(z)) / (0.5 * (k.fx + k.fy))
         level = int(np.clip(np.floor(np.log2(max(footprint * q.px_per_m, 1.0))), 0,
                             len(q.mips) - 1))  # fmt: skip
         tex = q.mips[level]

@@ -23,6 +23,11 @@ STEREO_SUBPIXEL, STEREO_FOCAL_PX, STEREO_BASELINE_M = 0.08, 385.0, 0.050
 HEAD_TO_OPTICAL = np.array(
     [[0.0, 0.0, 1.0, 0.0], [-1.0, 0.0, 0.0, 0.0], [0.0, -1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
 )
+#: The passthrough camera's optical frame in the head frame (T_head_cam), as a Quest reports it:
+#: 2 cm ahead of the head origin, 3.2 cm to the right, 1 cm down, looking straight ahead.
+EGO_T_HEAD_CAM = HEAD_TO_OPTICAL.copy()
+EGO_T_HEAD_CAM[:3, 3] = (0.02, -0.032, -0.01)
+EGO_T_HEAD_CAM.setflags(write=False)
 
 
 @lru_cache(maxsize=8)

@@ -52,7 +52,7 @@ from hal.mock.scene import (
 )
 from hal.mock.sensors import (
     DEPTH_SCALE,
-    HEAD_TO_OPTICAL,
+    EGO_T_HEAD_CAM,
     color_effects,
     egocentric_camera,
     external_camera,
@@ -344,7 +344,8 @@ class MockWorld:
 
     def render_egocentric(self, quality: int = 80) -> EgocentricImage:
         """The headset's passthrough view from the head pose, as a JPEG, rendered natively at
-        ``config.width`` x ``config.height``; like ``render_external`` it renders unlocked."""
+        ``config.width`` x ``config.height``, with its intrinsics and the camera's pose in the
+        head frame (``EGO_T_HEAD_CAM``); like ``render_external`` it renders unlocked."""
         with self._lock:
             # passthrough never sees the virtual robot, only a real one (robot mode)
             scene = render_scene.snapshot(self, with_robot=self.config.mode == "robot")
@@ -353,8 +354,9 @@ class MockWorld:
             t_ns, seq = self.t_ns, self._image_seq
         cam = egocentric_camera(self.config.width, self.config.height)
         # the head moves, so nothing of this view can be cached
-        color, _ = render_scene.render(scene, cam, T_head @ HEAD_TO_OPTICAL, cache_static=False)
-        return EgocentricImage(seq, t_ns, t_ns, encode_jpeg(color, quality), T_head)
+        color, _ = render_scene.render(scene, cam, T_head @ EGO_T_HEAD_CAM, cache_static=False)
+        return EgocentricImage(seq, t_ns, t_ns, encode_jpeg(color, quality), T_head,
+                               cam.intrinsics, EGO_T_HEAD_CAM.copy())  # fmt: skip
 
     def _render_rng(self) -> np.random.Generator:
         """An independent noise stream for one frame. Spawning draws nothing from the world's
