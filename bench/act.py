@@ -1,20 +1,26 @@
-"""Benchmark ACT: training step time, inference latency per chunk and peak memory.
+"""Benchmark ACT: training step time and chunk inference latency with each speed lever, and memory.
 
-    armimic bench act --preset cpu [--batch B --height H --width W] [--reference-style]
+    armimic bench act --preset cpu|paper [--batch B --height H --width W] [--iters N]
+                      [--device auto|cpu|cuda] [--compile] [--json]
 
-Two camera views, chunk 100 (the deployment chunk), random inputs. A training step is forward,
-backward and an AdamW step; inference is one chunk for a batch of 1 with z = 0. Peak memory is
-the CUDA allocator's peak on a GPU, else the process's peak resident set size (includes Python
-and torch itself). ``--reference-style`` times the same network with attention weights returned
-(the public ACT code's unfused attention path); the public code's first-decoder-layer output is
-not reproduced, because it is a bug (and makes backward cheaper by skipping layers 2..N).
-Prints a table and one JSON line.
+Two camera views, chunk 100 (the deployment chunk), random inputs, one model. A training step is
+forward, backward and an AdamW step; inference is one chunk for a batch of 1 with z = 0. Rows
+(learning.act.speed): ``reference`` (every lever off: explicit softmax attention, contiguous
+convolutions, float32), each lever alone on top of it, and ``default`` (what ``armimic train``
+uses on this device). The rows are timed round-robin in the same run (round r times every row
+once), so load from other processes falls on all of them alike; each figure is the median over
+rounds. ``--compile`` adds a ``compile`` row and reports the compile time (first call minus a
+steady call). Peak memory is the CUDA allocator's peak on a GPU, else the process's peak
+resident set size (includes Python and torch itself). Prints a table and one JSON line; with
+``--json`` only the JSON line.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import os
 import resource
 import sys
 import time
@@ -23,21 +29,33 @@ from collections.abc import Callable, Sequence
 import torch
 
 from learning.act import ACT, preset
+from learning.act.speed import REFERENCE, Speed, autocast, resolve_precision
 from learning.train import _optimizer, pick_device
 
 
-def _time(fn: Callable[[], None], n: int, device: torch.device) -> float:
-    """Median wall time of ``fn`` over n runs [ms]."""
-    times = []
-    for _ in range(n):
-        if device.type == "cuda":
-            torch.cuda.synchronize()
-        t = time.perf_counter()
-        fn()
-        if device.type == "cuda":
-            torch.cuda.synchronize()
-        times.append((time.perf_counter() - t) * 1e3)
-    return sorted(times)[len(times) // 2]
+def _timed(fn: Callable[[], None], device: torch.device) -> float:
+    """Wall time of one call of ``fn`` [ms] (CUDA work included)."""
+    if device.type == "cuda":
+        torch.cuda.synchronize()
+    t = time.perf_counter()
+    fn()
+    if device.type == "cuda":
+        torch.cuda.synchronize()
+    return (time.perf_counter() - t) * 1e3
+
+
+def rows(device: torch.device, compile_: bool) -> dict[str, Speed]:
+    """The lever settings to time, by row name (see the module docstring)."""
+    out = {
+        "reference": REFERENCE,
+        "fused_attention": dataclasses.replace(REFERENCE, fused_attention=True),
+        "channels_last": dataclasses.replace(REFERENCE, channels_last=True),
+        "bf16": dataclasses.replace(REFERENCE, precision="bf16"),
+        "default": Speed(precision=resolve_precision("auto", device)),
+    }
+    if compile_:
+        out["compile"] = dataclasses.replace(out["default"], compile=True)
+    return out
 
 
 def run(args: argparse.Namespace) -> dict[str, object]:
@@ -47,7 +65,7 @@ def run(args: argparse.Namespace) -> dict[str, object]:
     batch = args.batch or c.batch_size
     device = pick_device(args.device)
     torch.manual_seed(0)
-    model = ACT(c, need_weights=args.reference_style).to(device)
+    model = ACT(c, REFERENCE).to(device)
     opt = _optimizer(model, c)
     h, w = c.image_hw
     images = torch.rand(batch, 2, 3, h, w, device=device)
@@ -57,39 +75,86 @@ def run(args: argparse.Namespace) -> dict[str, object]:
     valid = torch.ones(batch, c.action_dim, dtype=torch.bool, device=device)
     if device.type == "cuda":
         torch.cuda.reset_peak_memory_stats()
+    speeds = rows(device, args.compile)
 
-    def train_step() -> None:
-        loss = model.loss(images, state, actions, is_pad, valid).total
+    def train_step(speed: Speed) -> None:
+        with autocast(speed, device):
+            loss = model.loss(images, state, actions, is_pad, valid).total
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
 
-    model.train()
-    train_step()
-    train_ms = _time(train_step, args.iters, device)
-    model.eval()
-    with torch.no_grad():
-        model(images[:1], state[:1])
-        infer_ms = _time(lambda: model(images[:1], state[:1]), args.iters, device)
+    def infer(speed: Speed) -> None:
+        with torch.no_grad(), autocast(speed, device):
+            model(images[:1], state[:1])
+
+    def one_round(name: str, speed: Speed) -> tuple[float, float]:
+        """(train step, inference) [ms] with ``speed``; switching the levers is not timed."""
+        model.set_speed(speed)
+        model.train()
+        step = _timed(lambda: train_step(speed), device)
+        model.eval()
+        return step, _timed(lambda: infer(speed), device)
+
+    # warm-up (and compilation) of every row
+    first = {name: one_round(name, speed) for name, speed in speeds.items()}
+    times: dict[str, tuple[list[float], list[float]]] = {n: ([], []) for n in speeds}
+    for _ in range(args.iters):
+        for name, speed in speeds.items():
+            step, chunk = one_round(name, speed)
+            times[name][0].append(step)
+            times[name][1].append(chunk)
+
+    def median(xs: list[float]) -> float:
+        return sorted(xs)[len(xs) // 2]
+
+    ref_train, ref_infer = median(times["reference"][0]), median(times["reference"][1])
+    table = {}
+    for name in speeds:
+        tr, inf = median(times[name][0]), median(times[name][1])
+        table[name] = {
+            "train_step_ms": tr,
+            "infer_chunk_ms": inf,
+            "train_speedup": ref_train / tr,
+            "infer_speedup": ref_infer / inf,
+        }
+    if args.compile:
+        tr, inf = table["compile"]["train_step_ms"], table["compile"]["infer_chunk_ms"]
+        table["compile"]["compile_s"] = (first["compile"][0] - tr + first["compile"][1] - inf) / 1e3
     if device.type == "cuda":
         peak = torch.cuda.max_memory_allocated() / 2**20
     else:
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     return {
         "preset": args.preset,
-        "reference_style": args.reference_style,
         "device": str(device),
         "threads": torch.get_num_threads(),
+        "load_avg_1m": os.getloadavg()[0],
         "batch": batch,
         "height": h,
         "width": w,
         "views": 2,
         "chunk": 100,
+        "iters": args.iters,
         "params_m": sum(p.numel() for p in model.parameters()) / 1e6,
-        "train_step_ms": train_ms,
-        "infer_chunk_ms": infer_ms,
+        "default_precision": speeds["default"].precision,
+        "train_step_ms": table["default"]["train_step_ms"],
+        "infer_chunk_ms": table["default"]["infer_chunk_ms"],
+        "levers": table,
         "peak_mem_mb": peak,
     }
+
+
+def check_device(name: str) -> str | None:
+    """Why ``--device name`` cannot run here, or None when it can."""
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        build = torch.version.cuda
+        return (
+            f"--device {name}: no CUDA GPU is visible to torch {torch.__version__}"
+            + ("" if build else " (a CPU-only build)")
+            + "; run on a machine with a GPU, or use --device cpu"
+        )
+    return None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -98,31 +163,33 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--batch", type=int, default=None, help="batch size (default: the preset's)")
     p.add_argument("--height", type=int, default=None, help="image height [px]")
     p.add_argument("--width", type=int, default=None, help="image width [px]")
-    p.add_argument("--iters", type=int, default=5, help="timed repetitions (median reported)")
+    p.add_argument("--iters", type=int, default=5, help="timed rounds (median reported)")
     p.add_argument("--device", default="auto", help="auto | cuda | mps | cpu")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
-    p.add_argument(
-        "--reference-style",
-        action="store_true",
-        help="return attention weights (unfused attention, as the public ACT code)",
-    )
+    p.add_argument("--compile", action="store_true", help="also time torch.compile (slow start)")
+    p.add_argument("--json", action="store_true", help="print only the JSON line")
     args = p.parse_args(argv)
+    problem = check_device(args.device)
+    if problem:
+        print(json.dumps({"error": problem}) if args.json else f"error: {problem}", file=sys.stderr)
+        return 2
     if args.threads:
         torch.set_num_threads(args.threads)
     r = run(args)
-    print(f"{'metric':<16}{'value':>12}")
-    for k in (
-        "device",
-        "batch",
-        "height",
-        "width",
-        "params_m",
-        "train_step_ms",
-        "infer_chunk_ms",
-        "peak_mem_mb",
-    ):
-        v = r[k]
-        print(f"{k:<16}{v:>12.1f}" if isinstance(v, float) else f"{k:<16}{v!s:>12}")
+    if not args.json:
+        for k in ("device", "threads", "load_avg_1m", "batch", "height", "width", "params_m",
+                  "peak_mem_mb"):  # fmt: skip
+            v = r[k]
+            print(f"{k:<16}{v:>12.1f}" if isinstance(v, float) else f"{k:<16}{v!s:>12}")
+        print(f"\n{'levers':<18}{'train ms':>10}{'x ref':>7}{'infer ms':>10}{'x ref':>7}")
+        levers = r["levers"]
+        assert isinstance(levers, dict)
+        for name, row in levers.items():
+            print(
+                f"{name:<18}{row['train_step_ms']:>10.1f}{row['train_speedup']:>7.2f}"
+                f"{row['infer_chunk_ms']:>10.1f}{row['infer_speedup']:>7.2f}"
+                + (f"  (compile {row['compile_s']:.1f} s)" if "compile_s" in row else "")
+            )
     print(json.dumps(r))
     return 0
 

@@ -10,6 +10,7 @@ Inputs (all float32, batch-first):
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -19,7 +20,8 @@ from learning.act.backbone import IMAGENET_MEAN, IMAGENET_STD, ResNet18, load_pr
 from learning.act.config import ACTConfig
 from learning.act.keypoints import KeypointHead
 from learning.act.position import sine_position_1d, sine_position_2d
-from learning.act.transformer import Decoder, Encoder
+from learning.act.speed import DEFAULT_SPEED, Speed
+from learning.act.transformer import Attention, Decoder, Encoder
 
 
 @dataclass(frozen=True)
@@ -48,13 +50,17 @@ def kl_to_standard_normal(mu: Tensor, logvar: Tensor) -> Tensor:
 
 
 class ACT(nn.Module):
-    """Action chunking transformer; see the module docstring for tensor shapes."""
+    """Action chunking transformer; see the module docstring for tensor shapes.
+
+    ``speed``: how it is run (learning.act.speed); the levers change how fast, not what it
+    computes. ``precision`` is applied by the caller (``learning.act.speed.autocast``).
+    """
 
     cvae_pos: Tensor
     img_mean: Tensor
     img_std: Tensor
 
-    def __init__(self, config: ACTConfig, need_weights: bool = False) -> None:
+    def __init__(self, config: ACTConfig, speed: Speed = DEFAULT_SPEED) -> None:
         super().__init__()
         c = config
         self.config = c
@@ -63,7 +69,7 @@ class ACT(nn.Module):
         if c.pretrained_backbone:
             load_pretrained(self.backbone, c.pretrained_backbone)
         self.input_proj = nn.Conv2d(self.backbone.out_channels, d, 1)
-        args = (d, c.nheads, c.dim_feedforward, c.dropout, need_weights)
+        args = (d, c.nheads, c.dim_feedforward, c.dropout, speed.fused_attention)
         self.encoder = Encoder(c.enc_layers, *args)
         self.decoder = Decoder(c.dec_layers, *args)
         self.query_embed = nn.Embedding(c.chunk_size, d)
@@ -89,6 +95,23 @@ class ACT(nn.Module):
         self.register_buffer(
             "img_std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False
         )
+        self._compiled: Callable[..., tuple[Tensor, Tensor | None, Tensor | None]] | None = None
+        self.set_speed(speed)
+
+    def set_speed(self, speed: Speed) -> None:
+        """Switch the levers in place (same parameters; the benchmark times one model with each
+        set of levers in turn). ``torch.compile`` happens once, on the first compiled call."""
+        self.speed = speed
+        for m in self.modules():
+            if isinstance(m, Attention):
+                m.fused = speed.fused_attention
+        # the convolutions' weights (the only 4-D tensors) in NHWC or back
+        fmt = torch.channels_last if speed.channels_last else torch.contiguous_format
+        for conv in self.modules():
+            if isinstance(conv, nn.Conv2d):
+                conv.weight.data = conv.weight.data.contiguous(memory_format=fmt)
+        if speed.compile and self._compiled is None:
+            self._compiled = torch.compile(self.compute)
 
     def _check(self, images: Tensor, state: Tensor) -> None:
         c = self.config
@@ -121,6 +144,8 @@ class ACT(nn.Module):
         with keypoints, one keypoint token per view follows the feature cells."""
         b, v = images.shape[:2]
         x = (images.flatten(0, 1) - self.img_mean) / self.img_std
+        if self.speed.channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
         fine, coarse = self.backbone.features(x)
         f = self.input_proj(coarse)  # (B*V, D, h, w)
         _, d, h, w = f.shape
@@ -145,9 +170,21 @@ class ACT(nn.Module):
     ) -> tuple[Tensor, Tensor | None, Tensor | None]:
         """Predicted chunk (B, chunk, action_dim) and, when actions are given, (mu, logvar).
 
-        Without actions (inference) the style variable is the prior mean z = 0.
+        Without actions (inference) the style variable is the prior mean z = 0 and the CVAE
+        encoder does not run. The backbone runs once, over every view of the batch at once.
         """
         self._check(images, state)
+        run = self._compiled if self.speed.compile and self._compiled is not None else self.compute
+        return run(images, state, actions, is_pad)
+
+    def compute(
+        self,
+        images: Tensor,
+        state: Tensor,
+        actions: Tensor | None = None,
+        is_pad: Tensor | None = None,
+    ) -> tuple[Tensor, Tensor | None, Tensor | None]:
+        """``forward`` without the input checks (what ``torch.compile`` compiles)."""
         b = state.shape[0]
         mu = logvar = None
         if actions is not None:
