@@ -127,6 +127,22 @@ def board_in_frames(frames: Sequence[RgbdFrame], spec: BoardSpec = DEFAULT_BOARD
     return BoardDetection(T, best.n_corners, rms, best.image_points)
 
 
+def board_in_image(image: EgocentricImage, spec: BoardSpec = DEFAULT_BOARD) -> FloatArray:
+    """T_track_board [m] from one headset image (``T_head @ T_head_cam`` at exposure and the
+    board found in it); raises BoardNotFound saying why not."""
+    if image.T_head is None or image.intrinsics is None or image.T_head_cam is None:
+        raise BoardNotFound("headset images carry no head pose, intrinsics or camera pose: use "
+                            "--method touch")  # fmt: skip
+    gray = cv2.imdecode(np.frombuffer(image.jpeg, np.uint8), cv2.IMREAD_GRAYSCALE)
+    if gray is None:
+        raise BoardNotFound(f"headset image {image.seq} is not a JPEG")
+    try:
+        det = detect_board(np.asarray(gray, np.uint8), image.intrinsics, spec)
+    except BoardNotFound as exc:
+        raise BoardNotFound(f"headset image: {exc}") from exc
+    return np.asarray(image.T_head @ image.T_head_cam @ det.T_cam_board)
+
+
 def board_track_cam(camera_frames: Sequence[RgbdFrame], ego_images: Sequence[EgocentricImage],
                     spec: BoardSpec = DEFAULT_BOARD) -> CalibrationResult:  # fmt: skip
     """T_track_cam from the board seen by the camera and in >= MIN_BOARD_IMAGES headset images.
@@ -140,20 +156,12 @@ def board_track_cam(camera_frames: Sequence[RgbdFrame], ego_images: Sequence[Ego
     T_cam_board = board_in_frames(camera_frames, spec).T_cam_board
     estimates, why = [], "no headset images"
     for image in ego_images:
-        if image.T_head is None or image.intrinsics is None or image.T_head_cam is None:
-            why = ("headset images carry no head pose, intrinsics or camera pose: use "
-                   "--method touch")  # fmt: skip
-            continue
-        gray = cv2.imdecode(np.frombuffer(image.jpeg, np.uint8), cv2.IMREAD_GRAYSCALE)
-        if gray is None:
-            why = f"headset image {image.seq} is not a JPEG"
-            continue
         try:
-            det = detect_board(np.asarray(gray, np.uint8), image.intrinsics, spec)
+            T_track_board = board_in_image(image, spec)
         except BoardNotFound as exc:
-            why = f"headset image: {exc}"
+            why = str(exc)
             continue
-        estimates.append(image.T_head @ image.T_head_cam @ det.T_cam_board @ invert(T_cam_board))
+        estimates.append(T_track_board @ invert(T_cam_board))
     if len(estimates) < MIN_BOARD_IMAGES:
         raise BoardNotFound(f"the board is in {len(estimates)} headset image(s), need "
                             f">= {MIN_BOARD_IMAGES}; last: {why}")  # fmt: skip
@@ -211,6 +219,25 @@ class _PointRoutine:
         if p is None:
             return f"all {len(self.points)} points touched"
         return f"touch point {self.touched + 1} of {len(self.points)}: {p.label}"
+
+    def last_touch_check_mm(self) -> float | None:
+        """How well the last accepted touch agrees with the earlier ones [mm], for a UI as the
+        routine goes: from MIN_POINTS touches on, the rigid fit's residual at it; before that
+        (or while the touches are collinear) the largest difference between its distances to
+        the earlier touches and the same distances on the board (a rigid motion keeps them).
+        None before the second touch."""
+        n = len(self._measured)
+        if n < 2:
+            return None
+        measured, targets = np.array(self._measured), self._targets_cam[:n]
+        if n >= MIN_POINTS:
+            try:
+                return float(fit_rigid(targets, measured).residuals_m[-1]) * 1000.0
+            except CalibrationError:
+                pass
+        d_measured = np.linalg.norm(measured[:-1] - measured[-1], axis=1)
+        d_board = np.linalg.norm(targets[:-1] - targets[-1], axis=1)
+        return float(np.abs(d_measured - d_board).max()) * 1000.0
 
     def redo_last(self) -> None:
         """Forget the last accepted touch, so that point is next again."""
