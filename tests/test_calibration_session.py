@@ -6,6 +6,7 @@ the camera, and deployment refuses to arm without a robot calibration."""
 from __future__ import annotations
 
 import json
+import queue
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -27,6 +28,7 @@ from sessions.builder import session_devices
 from sessions.calibrations import CalibrationFile, current, list_calibrations, save_calibration
 from sessions.episode import EpisodeMeta
 from sessions.errors import CalibrationMissingError, RecordingRefusedError
+from sessions.events import CalibrationDrift, CameraAnchored, SessionEvent
 from sessions.live import LiveConfig, LiveSession
 from sessions.store import EpisodeStore
 
@@ -193,3 +195,49 @@ def test_deployment_without_a_robot_calibration_refuses_to_arm(tmp_path: Path) -
     assert revealed.revealed is not None
     np.testing.assert_allclose(deploy_calibration(None, revealed, tmp_path).T_world_cam,
                                revealed.revealed.T_world_cam)  # fmt: skip
+
+
+def run_until(s: LiveSession, events: queue.Queue[SessionEvent], kind: type,
+              sim_s: float) -> SessionEvent | None:  # fmt: skip
+    """Tick ``s`` until an event of ``kind`` is published (None after ``sim_s`` of world time)."""
+    for _ in range(int(sim_s * 72)):
+        s.tick()
+        while not events.empty():
+            ev = events.get_nowait()
+            if isinstance(ev, kind):
+                return ev
+    return None
+
+
+@pytest.fixture
+def hidden_devices_with_images(tmp_path: Path) -> Iterator[Devices]:
+    """Headset images large enough to see the A4 board's markers from the operator's head."""
+    path = tmp_path / "hidden-hd.toml"
+    path.write_text("[hal.world]\nreveal_calibration = false\nwidth = 1280\nheight = 960\n")
+    devices = session_devices(load_hal_config(str(path)), images=True)
+    for d in devices.present():
+        d.connect()
+    yield devices
+    for d in devices.present():
+        d.disconnect()
+
+
+def test_the_board_re_anchors_a_session_and_flags_a_stored_pose_that_drifted(
+        hidden_devices_with_images: Devices, tmp_path: Path) -> None:  # fmt: skip
+    devices = hidden_devices_with_images
+    T_world_cam, _ = truth(devices)
+    s = session(devices, tmp_path / "none", reanchor_period_s=1.0)
+    anchored = run_until(s, s.events.subscribe(), CameraAnchored, 8.0)
+    assert isinstance(anchored, CameraAnchored) and anchored.source == "board"
+    st = s.status()
+    assert st.calibration is not None and st.calibration_text.startswith("re-anchored from board")
+    assert pose_difference(s._T_track_cam, T_world_cam)[0] < 10.0
+    assert s.recording_refusal() is None
+    moved = T_world_cam.copy()
+    moved[:3, 3] += (0.03, 0.0, 0.0)  # the camera was nudged 3 cm since it was calibrated
+    save_calibration(tmp_path / "old", CalibrationFile("track_cam", moved, "touch",
+                                                       residual_mm=3.0))  # fmt: skip
+    s = session(devices, tmp_path / "old", reanchor_period_s=1.0)
+    drift = run_until(s, s.events.subscribe(), CalibrationDrift, 8.0)
+    assert isinstance(drift, CalibrationDrift) and 20.0 < drift.distance_mm < 40.0
+    assert "DRIFT" in s.status().calibration_text
