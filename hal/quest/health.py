@@ -8,6 +8,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from hal.quest.protocol import CAMERA_ON
+
 RATE_WINDOW_NS = 1_000_000_000
 RTT_WINDOW = 256
 
@@ -27,7 +29,10 @@ class HeadsetLinkHealth:
     each with a ``superseded`` feedback. seq_gaps: samples the headset numbered but never
     delivered. feedback_sent: processed feedback written; feedback_dropped: feedback, processed or
     superseded, not written (connection gone or not reading). refused: connections closed in the
-    handshake.
+    handshake. camera: the headset's own camera status from its newest sample (``"on"``, or why it
+    sends no images, e.g. ``"permission denied"``; None when it reports none). images_off: while a
+    headset is connected and no image arrived in the last second, ``"no egocentric images"`` and
+    the reason; None otherwise.
     """
 
     connected: bool
@@ -55,6 +60,8 @@ class HeadsetLinkHealth:
     reconnects: int
     refused: int
     last_error: str | None
+    camera: str | None = None
+    images_off: str | None = None
 
     def as_dict(self) -> dict[str, object]:
         return {name: getattr(self, name) for name in self.__dataclass_fields__}
@@ -73,6 +80,7 @@ class HeadsetLinkHealth:
             f" jitter {ms(self.jitter_ms)} ms age {ms(self.age_ms)} ms samples {self.samples}"
             f" rejected {self.rejected} superseded {self.superseded} gaps {self.seq_gaps}"
             f" reconnects {self.reconnects} refused {self.refused}"
+            + ("" if self.images_off is None else f" | {self.images_off}")
         )
 
 
@@ -93,6 +101,7 @@ class HealthTracker:
     rejected_by_code: collections.Counter[str] = field(default_factory=collections.Counter)
     last_sample_ns: int | None = None
     last_error: str | None = None
+    camera: str | None = None
 
     def on_sample(self, t_ns: int, rtt_us: int | None, gap: int) -> None:
         self.counts["samples"] += 1
@@ -129,12 +138,13 @@ class HealthTracker:
         console = np.asarray(self.console_ns, dtype=np.float64) / 1e6
         age = None if self.last_sample_ns is None else (now - self.last_sample_ns) / 1e6
         c = self.counts
+        image_rate_hz = len(self.image_arrivals) * 1e9 / RATE_WINDOW_NS
         return HeadsetLinkHealth(
             connected=pose_conns > 0,
             pose_connections=pose_conns,
             image_connections=image_conns,
             rate_hz=len(self.arrivals) * 1e9 / RATE_WINDOW_NS,
-            image_rate_hz=len(self.image_arrivals) * 1e9 / RATE_WINDOW_NS,
+            image_rate_hz=image_rate_hz,
             jitter_ms=float(np.std(intervals)) if intervals.size >= 2 else None,
             rtt_ms_p50=float(np.percentile(rtt, 50)) if rtt.size else None,
             rtt_ms_p99=float(np.percentile(rtt, 99)) if rtt.size else None,
@@ -155,7 +165,19 @@ class HealthTracker:
             reconnects=max(c["pose_connections"] - 1, 0),
             refused=c["refused"],
             last_error=self.last_error,
+            camera=self.camera,
+            images_off=None if pose_conns == 0 or image_rate_hz > 0 else self._images_off(),
         )
+
+    def _images_off(self) -> str:
+        """Why a connected headset's images are missing, as link health says it."""
+        if self.camera is None:
+            why = "the headset sends none and reports no camera status"
+        elif self.camera == CAMERA_ON:
+            why = "the headset's camera is on, but none arrived in the last second"
+        else:
+            why = self.camera
+        return f"no egocentric images ({why})"
 
 
 def _trim(arrivals: collections.deque[int], now: int) -> None:

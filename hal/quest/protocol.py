@@ -20,7 +20,7 @@ import numpy as np
 from hal.quest.poses import C_TRACK_WEBXR as C_TRACK_WEBXR
 from hal.quest.poses import matrix_to_pose7, pose7_to_matrix
 from hal.quest.poses import webxr_to_track as webxr_to_track
-from hal.types import HAND_JOINT_NAMES, ControllerState, FloatArray
+from hal.types import HAND_JOINT_NAMES, CameraIntrinsics, ControllerState, FloatArray
 
 PROTOCOL_VERSION = 1
 SUPPORTED_VERSIONS = (1,)
@@ -38,6 +38,11 @@ MAX_INT = 2**63 - 1
 MAX_STR = 256
 N_JOINTS = len(HAND_JOINT_NAMES)
 QUAT_NORM_TOLERANCE = 0.01
+#: Largest image side accepted in ``intrinsics`` [px]; most distortion coefficients (OpenCV's 14).
+MAX_IMAGE_SIDE = 16384
+MAX_DISTORTION_COEFFS = 14
+#: ``camera`` value of a sample while the client streams images (else: why it sends none).
+CAMERA_ON = "on"
 HANDSHAKE_TIMEOUT_S = 5.0
 
 #: WebSocket close codes the server uses (4000-4999 is the application range).
@@ -97,16 +102,26 @@ class SampleMessage:
     confidence: float
     controller: ControllerState
     rtt_us: int | None
+    #: The client's camera: CAMERA_ON while it streams images, else why it sends none; None when
+    #: it says nothing (a client older than the field).
+    camera: str | None = None
 
 
 @dataclass(frozen=True, slots=True)
 class ImageMessage:
-    """A decoded ``image``: JPEG bytes and the head pose (4x4 in ``track``) it was taken at."""
+    """A decoded ``image``: JPEG bytes and the head pose (4x4 in ``track``) it was taken at.
+
+    intrinsics: the pinhole model of this JPEG [px] where the client knows it. T_head_cam: the
+    camera's optical frame (x right, y down, z forward) in the head frame [m] where the client
+    knows it. Both None otherwise (the WebXR page: the browser exposes neither).
+    """
 
     seq: int
     t: int
     jpeg: bytes
     T_head: FloatArray | None
+    intrinsics: CameraIntrinsics | None = None
+    T_head_cam: FloatArray | None = None
 
 
 Message = Hello | SampleMessage | ImageMessage
@@ -141,8 +156,10 @@ def encode_sample(
     confidence: float,
     controller: ControllerState,
     rtt_us: int | None = None,
+    camera: str | None = None,
 ) -> bytes:
-    """A ``sample`` frame; poses are 4x4 in ``track`` [m], joints (25, 3) [m]."""
+    """A ``sample`` frame; poses are 4x4 in ``track`` [m], joints (25, 3) [m]; camera: see
+    SampleMessage."""
     msg: dict[str, Any] = {
         "type": "sample", "seq": seq, "t": t,
         "head": f32(matrix_to_pose7(T_head)),
@@ -157,13 +174,32 @@ def encode_sample(
     }  # fmt: skip
     if rtt_us is not None:
         msg["rtt_us"] = int(rtt_us)
+    if camera is not None:
+        msg["camera"] = camera
     return pack(msg)
 
 
-def encode_image(seq: int, t: int, jpeg: bytes, T_head: np.ndarray | None = None) -> bytes:
+def encode_image(
+    seq: int,
+    t: int,
+    jpeg: bytes,
+    T_head: np.ndarray | None = None,
+    intrinsics: CameraIntrinsics | None = None,
+    T_head_cam: np.ndarray | None = None,
+) -> bytes:
+    """An ``image`` frame: T_head 4x4 in ``track`` [m]; T_head_cam the optical frame in the head
+    frame [m]; intrinsics of the JPEG [px]."""
     msg: dict[str, Any] = {"type": "image", "seq": seq, "t": t, "jpeg": bytes(jpeg)}
     if T_head is not None:
         msg["head"] = f32(matrix_to_pose7(T_head))
+    if intrinsics is not None:
+        msg["intrinsics"] = {
+            "width": intrinsics.width, "height": intrinsics.height,
+            "fx": intrinsics.fx, "fy": intrinsics.fy, "cx": intrinsics.cx, "cy": intrinsics.cy,
+            "coeffs": f32(intrinsics.coeffs),
+        }  # fmt: skip
+    if T_head_cam is not None:
+        msg["cam_in_head"] = f32(matrix_to_pose7(T_head_cam))
     return pack(msg)
 
 
@@ -275,7 +311,45 @@ def _decode_sample(msg: dict[Any, Any], seq: int, t: int) -> SampleMessage:
     if rtt is not None:
         rtt = _int(msg, "rtt_us", seq)
     ctrl = _controller(msg.get("controller"), seq)
-    return SampleMessage(seq, t, T_head, T_wrist, joints, confidence, ctrl, rtt)
+    camera = None if msg.get("camera") is None else _str(msg, "camera", seq)
+    return SampleMessage(seq, t, T_head, T_wrist, joints, confidence, ctrl, rtt, camera)
+
+
+def _side(v: Any, name: str, seq: int) -> int:
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise ProtocolError("bad_message", f"{name} must be an int [px]", seq)
+    if not 1 <= v <= MAX_IMAGE_SIDE:
+        raise ProtocolError("bad_message", f"{name}={v} outside [1, {MAX_IMAGE_SIDE}] px", seq)
+    return v
+
+
+def _intrinsics(v: Any, seq: int) -> CameraIntrinsics:
+    """The ``intrinsics`` map: width, height [px, int], fx, fy > 0, cx in [0, width], cy in
+    [0, height] [px], optional coeffs (bin of 1..14 float32, OpenCV order)."""
+    if not isinstance(v, dict):
+        raise ProtocolError("bad_message", "intrinsics must be a map or nil", seq)
+    for key in ("width", "height", "fx", "fy", "cx", "cy"):
+        if key not in v:
+            raise ProtocolError("bad_message", f"missing field 'intrinsics.{key}'", seq)
+    width = _side(v["width"], "intrinsics.width", seq)
+    height = _side(v["height"], "intrinsics.height", seq)
+    focal_max = 100.0 * max(width, height)
+    fx = _float(v["fx"], "intrinsics.fx", seq, 1e-6, focal_max)
+    fy = _float(v["fy"], "intrinsics.fy", seq, 1e-6, focal_max)
+    cx = _float(v["cx"], "intrinsics.cx", seq, 0.0, float(width))
+    cy = _float(v["cy"], "intrinsics.cy", seq, 0.0, float(height))
+    coeffs: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0)
+    raw = v.get("coeffs")
+    if raw is not None:
+        n = len(raw) // 4 if isinstance(raw, bytes) else 0
+        if not 1 <= n <= MAX_DISTORTION_COEFFS:
+            raise ProtocolError("bad_message", "intrinsics.coeffs must be bin of 1 to "
+                                f"{MAX_DISTORTION_COEFFS} float32", seq)  # fmt: skip
+        values = _floats(raw, "intrinsics.coeffs", n, seq)
+        if not np.all(np.isfinite(values)):
+            raise ProtocolError("non_finite", "intrinsics.coeffs has NaN/inf", seq)
+        coeffs = tuple(float(c) for c in values)
+    return CameraIntrinsics(width, height, fx, fy, cx, cy, coeffs)
 
 
 def _decode_image(msg: dict[Any, Any], seq: int, t: int) -> ImageMessage:
@@ -283,7 +357,14 @@ def _decode_image(msg: dict[Any, Any], seq: int, t: int) -> ImageMessage:
     if not isinstance(jpeg, bytes) or len(jpeg) < 4 or jpeg[:2] != b"\xff\xd8":
         raise ProtocolError("bad_message", "jpeg must be bin starting with FF D8 (JPEG SOI)", seq)
     head = msg.get("head")
-    return ImageMessage(seq, t, jpeg, None if head is None else _pose(head, "head", seq))
+    intrinsics = msg.get("intrinsics")
+    cam = msg.get("cam_in_head")
+    return ImageMessage(
+        seq, t, jpeg,
+        T_head=None if head is None else _pose(head, "head", seq),
+        intrinsics=None if intrinsics is None else _intrinsics(intrinsics, seq),
+        T_head_cam=None if cam is None else _pose(cam, "cam_in_head", seq),
+    )  # fmt: skip
 
 
 def _decode_hello(msg: dict[Any, Any], seq: int, t: int) -> Hello:

@@ -321,6 +321,8 @@ class HeadsetServer:
             hand_joints=msg.hand_joints, hand_confidence=msg.confidence, controller=msg.controller,
         )  # fmt: skip
         superseded = self._store.put_sample(conn, sample, msg.rtt_us, gap)
+        if msg.camera is not None:
+            self._store.camera_reported(msg.camera)
         if superseded is not None:
             self._answer_superseded(*superseded)
 
@@ -331,8 +333,10 @@ class HeadsetServer:
         self._write_feedback(conn, msg)
 
     def _store_image(self, msg: p.ImageMessage, t_ns: int) -> None:
-        self._store.put_image(EgocentricImage(seq=msg.seq, headset_t_ns=msg.t, t_ns=t_ns,
-                                              jpeg=msg.jpeg, T_head=msg.T_head))  # fmt: skip
+        self._store.put_image(EgocentricImage(
+            seq=msg.seq, headset_t_ns=msg.t, t_ns=t_ns, jpeg=msg.jpeg, T_head=msg.T_head,
+            intrinsics=msg.intrinsics, T_head_cam=msg.T_head_cam,
+        ))  # fmt: skip
 
     # --- consumer side (any thread) ---------------------------------------------------------------
 

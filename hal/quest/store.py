@@ -61,6 +61,11 @@ class LatestStore(Generic[C]):
             self._image = image
             self._health.on_image(image.t_ns)
 
+    def camera_reported(self, status: str) -> None:
+        """The headset's camera status from its newest sample (hal.quest.protocol.CAMERA_ON)."""
+        with self._cv:
+            self._health.camera = status
+
     def count(self, name: str) -> None:
         with self._cv:
             self._health.counts[name] += 1

@@ -1,6 +1,6 @@
 // Status panel drawn into the 3D scene (immersive-ar has no DOM overlay on Quest): a canvas
 // texture on a small plane in front of the viewer with the feasibility state, IK solution k/n,
-// a red recording dot and any notices about what the browser did not grant.
+// a red recording dot, the link, the headset camera and any notices about what the browser did not grant.
 
 import * as THREE from 'three';
 
@@ -40,6 +40,7 @@ export class Hud {
       recording: 'idle',
       text: '',
       link: '',
+      camera: '',
       notices: [],
       lines: [],
     };
@@ -65,6 +66,11 @@ export class Hud {
     this.draw();
   }
 
+  setCamera(text) {
+    this.state.camera = text;
+    this.draw();
+  }
+
   setNotices(notices) {
     this.state.notices = notices;
     this.draw();
@@ -81,6 +87,7 @@ export class Hud {
     const out = [`${label}${reason}`, `${ik}   ${rec}`];
     if (s.text) out.push(s.text);
     if (s.link) out.push(s.link);
+    if (s.camera) out.push(s.camera);
     return out.concat(s.notices);
   }
 

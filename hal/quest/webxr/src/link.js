@@ -1,18 +1,21 @@
-// The pose channel of the headset link: hello/welcome handshake with the pairing token, one
-// sample per XR frame, feedback back. Latest wins: when the socket still holds unsent data, the
+// One connection of the headset link: hello/welcome handshake with the pairing token, then on
+// the pose channel one sample per XR frame and feedback back, on the image channel one JPEG per
+// camera frame sent (~10 Hz). Latest wins: when the socket still holds unsent data, the
 // new sample is dropped instead of queued. A feedback marked `superseded` answers a sample the
 // console never processed: it repeats the newest feedback, so it is counted but neither timed
 // nor drawn again. Reconnects on its own unless the console refused the token or the protocol
 // version.
 
-import { decodeServer, encodeHello, encodeSample, WS_PATH } from './protocol.js';
+import { decodeServer, encodeHello, encodeImage, encodeSample, WS_PATH } from './protocol.js';
 
 // Close codes of hal/quest/protocol.py that retrying cannot fix.
 const FATAL_CLOSE = {
   4001: 'the console refused the pairing token: open the URL the console shows now',
   4002: "the console speaks another protocol version: rebuild or reload the console's page",
 };
-const MAX_BUFFERED_BYTES = 8 * 1024;
+// Unsent bytes above which a new message is dropped instead of queued: a few samples, or about
+// one image (a Quest camera JPEG is 50-300 KiB).
+const MAX_BUFFERED_BYTES = { pose: 8 * 1024, image: 256 * 1024 };
 
 /** Headset clock: int nanoseconds since the page loaded (the XR frame time's time base). */
 export function nowNs(ms = performance.now()) {
@@ -26,11 +29,13 @@ export function defaultWsUrl(loc = window.location) {
 
 export class HeadsetLinkClient {
   /**
-   * url: ws:// or wss:// URL; token: pairing token; onFeedback(msg), onStatus(status) callbacks.
+   * url: ws:// or wss:// URL; token: pairing token; channel: 'pose' or 'image';
+   * onFeedback(msg), onStatus(status) callbacks.
    */
-  constructor(url, token, { onFeedback = () => {}, onStatus = () => {} } = {}) {
+  constructor(url, token, { channel = 'pose', onFeedback = () => {}, onStatus = () => {} } = {}) {
     this.url = url;
     this.token = token;
+    this.channel = channel;
     this.onFeedback = onFeedback;
     this.onStatus = onStatus;
     this.seq = 0;
@@ -82,7 +87,7 @@ export class HeadsetLinkClient {
     this._status('connecting', this.url);
     ws.onopen = () => {
       this._status('handshake', 'sent hello');
-      ws.send(encodeHello(this._nextSeq(), nowNs(), this.token, 'pose'));
+      ws.send(encodeHello(this._nextSeq(), nowNs(), this.token, this.channel));
     };
     ws.onmessage = (ev) => this._onMessage(ev.data);
     ws.onclose = (ev) => {
@@ -144,16 +149,26 @@ export class HeadsetLinkClient {
     }
   }
 
-  /** Send one sample (see encodeSample); returns false when dropped (not ready or backlog). */
-  sendSample(tNs, sample) {
+  /** Send one frame made by encode(seq); returns false when dropped (not ready or backlog). */
+  _send(encode) {
     const ws = this.ws;
     if (!ws || !this.ready || ws.readyState !== WebSocket.OPEN) return false;
-    if (ws.bufferedAmount > MAX_BUFFERED_BYTES) {
+    if (ws.bufferedAmount > MAX_BUFFERED_BYTES[this.channel]) {
       this.stats.dropped += 1;
       return false;
     }
-    ws.send(encodeSample(this._nextSeq(), tNs, { ...sample, rttUs: this.lastRttUs }));
+    ws.send(encode(this._nextSeq()));
     this.stats.sent += 1;
     return true;
+  }
+
+  /** Send one sample (see encodeSample) on the pose channel. */
+  sendSample(tNs, sample) {
+    return this._send((seq) => encodeSample(seq, tNs, { ...sample, rttUs: this.lastRttUs }));
+  }
+
+  /** Send one image (see encodeImage) on the image channel; tNs = exposure time. */
+  sendImage(tNs, image) {
+    return this._send((seq) => encodeImage(seq, tNs, image));
   }
 }

@@ -1,11 +1,13 @@
 // ARMimic headset client. Opened in the Quest browser from the URL the console shows:
 //   http://localhost:PORT/?token=TOKEN[&ws=ws://localhost:PORT/ws][&preview=1]
 // Enters immersive-ar with hand tracking, streams head + right hand + left controller to the
-// console (protocol v1, docs/protocol.md) every XR frame, and draws the virtual UR3e at the
-// configuration of each feedback message. Without XR (or with ?preview=1) it renders the same
-// robot view on a normal page.
+// console (protocol v1, docs/protocol.md) every XR frame, sends egocentric JPEGs from the
+// headset's passthrough camera at ~10 Hz on the image channel (camera.js; &camera=off: none),
+// and draws the virtual UR3e at the configuration of each feedback message. Without XR (or with
+// ?preview=1) it renders the same robot view on a normal page.
 
 import * as THREE from 'three';
+import { HeadCamera, PoseHistory } from './camera.js';
 import { Hud } from './hud.js';
 import { findSources, readController, readHand, readHead } from './input.js';
 import { HeadsetLinkClient, defaultWsUrl, nowNs } from './link.js';
@@ -16,12 +18,15 @@ const params = new URLSearchParams(window.location.search);
 const token = params.get('token') || '';
 const wsUrl = params.get('ws') || defaultWsUrl();
 const forcePreview = params.get('preview') === '1';
+const cameraOff = params.get('camera') === 'off';
 
 const ui = {
   status: document.getElementById('status'),
   notices: document.getElementById('notices'),
   enter: document.getElementById('enter-xr'),
   mode: document.getElementById('mode'),
+  camera: document.getElementById('camera'),
+  cameraText: document.getElementById('camera-text'),
 };
 
 // Everything the page knows, readable from devtools (and by the browser test).
@@ -37,6 +42,8 @@ const app = {
   robot: null,
   hud: null,
   link: null,
+  camera: null, // HeadCamera.state: status, reason, frames taken, sent, skipped
+  imageLink: null, // stats of the image-channel connection
   base: { fromConsole: false, matrixTrack: null },
   recordingDot: 'none', // 'filled' while recording, 'hollow' while paused (docs/protocol.md)
   held: null, // while awaiting_realign: the TCP position the robot holds, in the scene
@@ -305,6 +312,7 @@ function xrFrame(ctx, time, frame) {
   app.sources.controllerSeenIn = found.controllerIn;
   setNotices(ctx, frameNotices(app.xr.sessionNotices || [], found));
   if (!head) return;
+  ctx.poses.push(time, head);
   if (ctx.needsBase && !app.base.fromConsole) {
     provisionalBase(ctx.robotRoot, head);
     ctx.needsBase = false;
@@ -317,6 +325,7 @@ function xrFrame(ctx, time, frame) {
     joints: hand ? hand.joints : null,
     confidence: hand ? hand.confidence : 0,
     controller,
+    camera: ctx.headCamera.protocolStatus,
   };
   const tNs = nowNs(time);
   if (ctx.link && ctx.link.sendSample(tNs, sample)) {
@@ -332,6 +341,36 @@ function previewCamera(ctx) {
   ctx.camera.lookAt(0, 0.24, 0.12);
   ctx.camera.updateMatrixWorld(true);
   ctx.hud.mesh.position.set(0, -0.25, -0.6);
+}
+
+// --- headset camera ---------------------------------------------------------------------------
+
+function startCamera(ctx, sessionMode) {
+  ctx.poses = new PoseHistory();
+  ctx.headCamera = new HeadCamera({
+    poses: ctx.poses,
+    container: ui.camera,
+    onImage: ({ tMs, jpeg, head }) => Boolean(ctx.imageLink?.sendImage(nowNs(tMs), { jpeg, head })),
+    onStatus: () => cameraStatus(ctx),
+  });
+  app.camera = ctx.headCamera.state;
+  if (!token) ctx.headCamera.off('no pairing token in the URL');
+  else if (cameraOff) ctx.headCamera.off('turned off in the page URL (camera=off)');
+  else if (!sessionMode) ctx.headCamera.off('no XR session here, so no head pose to stamp images');
+  else ctx.headCamera.start().catch((err) => ctx.headCamera.off(`camera failed: ${err.message}`));
+}
+
+/** Show the camera's state; open the image connection once frames can flow. */
+function cameraStatus(ctx) {
+  const text = ctx.headCamera.text;
+  ctx.hud.setCamera(text);
+  ui.cameraText.textContent = text;
+  ui.camera.classList.toggle('off', ctx.headCamera.state.status === 'off');
+  if (ctx.headCamera.state.status === 'on' && !ctx.imageLink) {
+    ctx.imageLink = new HeadsetLinkClient(wsUrl, token, { channel: 'image' });
+    app.imageLink = ctx.imageLink.stats;
+    ctx.imageLink.connect();
+  }
 }
 
 // --- start ---------------------------------------------------------------------------------------
@@ -379,6 +418,8 @@ async function main() {
 
   const sessionMode = forcePreview ? null : await pickSessionMode();
   app.xr.supported = Boolean(sessionMode);
+  // Asked before Enter AR, so the permission prompt appears on the 2D page.
+  startCamera(ctx, sessionMode);
   if (sessionMode) {
     ui.enter.hidden = false;
     ui.enter.textContent = sessionMode === 'immersive-ar' ? 'Enter AR' : 'Enter VR';

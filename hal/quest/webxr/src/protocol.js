@@ -10,6 +10,9 @@ export const PROTOCOL_VERSION = 1;
 export const WS_PATH = '/ws';
 export const N_JOINTS = 25;
 export const CLIENT_NAME = 'armimic-webxr/0.1';
+export const MAX_STR = 256;
+/** `camera` value of a sample while the page streams images (hal.quest.protocol.CAMERA_ON). */
+export const CAMERA_ON = 'on';
 
 /** WebXR XRHand joint names, in the order the protocol's `joints` array uses. */
 export const HAND_JOINT_NAMES = [
@@ -83,9 +86,10 @@ const clamp = (v, lo, hi) => Math.min(hi, Math.max(lo, Number.isFinite(v) ? v : 
  * A `sample` frame.
  *  head: 7 numbers in track (required); wrist: 7 numbers or null; joints: 75 numbers (NaN for
  *  untracked joints) or null; confidence in [0, 1]; controller: {trigger, grip, x, y, joystick:
- *  [jx, jy]} or null; rttUs: last measured round trip [us] or null.
+ *  [jx, jy]} or null; rttUs: last measured round trip [us] or null; camera: CAMERA_ON while
+ *  images stream, else why none are sent (<= 256 characters), or null to say nothing.
  */
-export function encodeSample(seq, t, { head, wrist, joints, confidence, controller, rttUs }) {
+export function encodeSample(seq, t, { head, wrist, joints, confidence, controller, rttUs, camera }) {
   const msg = {
     type: 'sample',
     seq,
@@ -105,6 +109,18 @@ export function encodeSample(seq, t, { head, wrist, joints, confidence, controll
       : null,
   };
   if (Number.isFinite(rttUs) && rttUs >= 0) msg.rtt_us = Math.round(rttUs);
+  if (typeof camera === 'string') msg.camera = camera.slice(0, MAX_STR);
+  return encode(msg);
+}
+
+/**
+ * An `image` frame: t = exposure [ns, headset clock]; jpeg: Uint8Array of one baseline JPEG;
+ * head: 7 numbers in track at exposure (or null). The page sends no `intrinsics` and no
+ * `cam_in_head`: the browser's camera API exposes neither (docs/protocol.md).
+ */
+export function encodeImage(seq, t, { jpeg, head }) {
+  const msg = { type: 'image', seq, t, jpeg };
+  if (head) msg.head = f32(head);
   return encode(msg);
 }
 
