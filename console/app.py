@@ -1,7 +1,8 @@
 """`armimic-console`: the operator's Textual console over the library layers.
 
 The app is the one coordinator: it owns the services (handed to its constructor, so tests build it
-over the mock backends) and switches between the Live, Episodes, Training and Deploy screens.
+over the mock backends) and switches between the Live, Episodes, Training, Deploy and
+Calibration screens.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from textual.binding import Binding, BindingType
 from textual.notifications import Notification, Notify
 from textual.screen import Screen
 
+from console.screens.calibration import CalibrationScreen
 from console.screens.deploy import DeployScreen
 from console.screens.episodes import EpisodesScreen
 from console.screens.help import HelpScreen, key_help
@@ -31,7 +33,7 @@ class ArmimicApp(App[None]):
 
     TITLE = "ARMimic"
     CSS_PATH = "app.tcss"
-    #: The screens' keys are 1-4 (or F1-F4); the footer shows them as one group to leave room
+    #: The screens' keys are 1-5 (or F1-F5); the footer shows them as one group to leave room
     #: for each screen's own keys at 80 columns. `?` lists every key of the current screen.
     SCREENS_GROUP = Binding.Group("Screen", compact=True)
     BINDINGS: ClassVar[list[BindingType]] = [
@@ -39,6 +41,7 @@ class ArmimicApp(App[None]):
         Binding("2,f2", "switch_mode('episodes')", "Episodes screen", group=SCREENS_GROUP),
         Binding("3,f3", "switch_mode('training')", "Training screen", group=SCREENS_GROUP),
         Binding("4,f4", "switch_mode('deploy')", "Deploy screen", group=SCREENS_GROUP),
+        Binding("5,f5", "switch_mode('calibration')", "Calibration screen", group=SCREENS_GROUP),
         Binding("question_mark", "help", "Help"),
         Binding("q", "quit", "Quit"),
     ]
@@ -56,6 +59,7 @@ class ArmimicApp(App[None]):
         self.add_mode("episodes", lambda: EpisodesScreen(services))
         self.add_mode("training", lambda: TrainingScreen(services))
         self.add_mode("deploy", lambda: DeployScreen(services))
+        self.add_mode("calibration", lambda: calibration_screen(services))
 
     def on_mount(self) -> None:
         self.switch_mode("live")
@@ -87,6 +91,16 @@ class ArmimicApp(App[None]):
         if not isinstance(self.screen, HelpScreen):
             title = f"Keys of {self.current_mode.capitalize()}"
             self.push_screen(HelpScreen(title, key_help(self.screen)))
+
+
+def calibration_screen(services: Services) -> CalibrationScreen:
+    """The Calibration screen; its routines need the console's own live session."""
+    from console.calibration_backend import Calibrator
+    from console.live_backend import SessionLive
+
+    live = services.live
+    calibrator = Calibrator(live) if isinstance(live, SessionLive) else None
+    return CalibrationScreen(services, calibrator, services.clock)
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:

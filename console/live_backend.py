@@ -175,6 +175,8 @@ class SessionLive:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._on_status: StatusSink | None = None
+        self._on_event: EventSink | None = None
+        self._paused = False
         self._set_count = 0
         self._last_event_text = ""
         self._camera_rate = CameraRate()
@@ -204,7 +206,7 @@ class SessionLive:
         self._set_count = sum(r.collection_set == config.collection_set
                               for r in self.session.store.episodes(task=task))  # fmt: skip
         self.session.events.add_callback(lambda ev: self._on_session_event(ev, on_event))
-        self._on_status = on_status
+        self._on_status, self._on_event = on_status, on_event
         if self.stepped:
             return
         self.session.start()
@@ -277,6 +279,30 @@ class SessionLive:
             state = ControllerState(grip=1.0, joystick=(-float(np.sign(dy)), float(np.sign(dx))))
         self._session().inject_controller(state, self.JOG_SAMPLES)
 
+    # ---- calibration (the console's Calibration screen) -----------------------------------
+    def pause(self) -> Devices:
+        """Stop the session's loop so that a calibration routine reads the headset alone
+        (refused while recording); returns the connected devices. ``resume`` goes on."""
+        session = self._session()
+        if self.recording:
+            raise RuntimeError("stop recording before calibrating (r)")
+        self._paused = True
+        session.stop()
+        assert self.devices is not None  # set by start, before the session
+        return self.devices
+
+    def resume(self) -> None:
+        """A fresh LiveSession on the same devices and settings, started (unless stepped): it
+        takes the newest stored calibration, as a new session would."""
+        old, on_event = self._session(), self._on_event
+        assert on_event is not None  # set by start, before the session
+        session = LiveSession(old.devices, old.config, store=old.store)
+        session.events.add_callback(lambda ev: self._on_session_event(ev, on_event))
+        self.session = session
+        if not self.stepped:
+            session.start()
+        self._paused = False
+
     def _session(self) -> LiveSession:
         if self.session is None:
             raise RuntimeError("the live session has not started")
@@ -308,7 +334,7 @@ class SessionLive:
         """The session's thread or the headset simulator ended, and why."""
         out = []
         s = self._session()
-        if not s.status().running and not self._stop.is_set():
+        if not s.status().running and not self._stop.is_set() and not self._paused:
             cause = s.errors[-1] if s.errors else "its thread ended"
             out.append(f"live session stopped polling the devices: {cause}")
         sim = self.simulated.simulator if self.simulated is not None else None
