@@ -145,8 +145,8 @@ def event_log_line(topic: str, payload: dict[str, Any]) -> tuple[str, str, bool]
             to = str(payload.get("to_state"))
             why = f" ({payload['reason']})" if payload.get("reason") else ""
             return "feasibility", f"{payload.get('from_state')} -> {to}{why}", to == "infeasible"
-        return "feasibility", f"IK solution {payload.get('solution_index')} of " \
-                              f"{payload.get('n_solutions')}", False
+        return "feasibility", f"IK solution {payload.get('solution_index')} selected (of " \
+                              f"{payload.get('n_solutions')})", False
     if topic == schema.PAUSE:
         event = payload.get("event")
         return "pause", f"recording pause {event}: {payload.get('reason', '')}", event == "start"

@@ -7,6 +7,7 @@ import dataclasses
 import json
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from mcap.reader import make_reader
@@ -29,10 +30,10 @@ from sessions.store import EpisodeStore
 DAY_NS = 86_400 * 10**9
 
 
-def messages(path: Path) -> list[tuple[str, str, int, int, object]]:
+def messages(path: Path) -> list[tuple[str, str, int, int, Any]]:
     """(topic, schema name, log_time, publish_time, decoded) of every message, by the stock
     mcap reader with the protobuf decoder."""
-    out: list[tuple[str, str, int, int, object]] = []
+    out: list[tuple[str, str, int, int, Any]] = []
     factory = DecoderFactory()
     with open(path, "rb") as f:
         for sch, ch, msg in make_reader(f).iter_messages():
@@ -126,6 +127,7 @@ def test_depth_round_trips_bit_exactly_and_the_cloud_is_the_depth_deprojected(tm
                                   config=RecorderConfig(block_when_full=True, fsync=False))
         for i, d in enumerate(depth):
             s = make_sample(T0 + i * PERIOD)
+            assert s.ext is not None
             assert cap.submit(dataclasses.replace(s, ext=dataclasses.replace(s.ext, depth=d)))
         rec = cap.stop(T0 + 4 * PERIOD)
         path = store.file_path(rec)
@@ -239,3 +241,38 @@ def test_every_layout_panel_is_placed():
     layout = json.loads((Path(__file__).resolve().parents[1] / "docs" / "foxglove-layout.json"
                          ).read_text())  # fmt: skip
     assert _leaves(layout["layout"]) == set(layout["configById"])
+
+
+def test_a_recovered_file_keeps_its_unix_clock(tmp_path):
+    from sessions.recovery import recover_file
+
+    with EpisodeStore(tmp_path / "store") as store:
+        rec = record_episode(store, n=30)
+        full = store.file_path(rec)
+    cut = tmp_path / "cut.mcap"
+    data = full.read_bytes()
+    cut.write_bytes(data[: len(data) * 2 // 3])  # a crash: no footer, a partial chunk
+    summary = recover_file(cut, tmp_path / "trash")
+    header = read_header(cut)
+    assert header.clock == read_header(full).clock and header.clock.unix
+    ep = read_aligned(cut)
+    assert 0 < ep.n_steps == summary.frames < 30
+    assert ep.t_ns.tolist() == [T0 + i * PERIOD for i in range(ep.n_steps)]
+    assert summary.first_ns == T0  # the summary is on the session clock, as before
+
+
+def test_event_log_lines():
+    from sessions.recorder import event_log_line
+
+    assert event_log_line(schema.FEASIBILITY, {
+        "kind": "state", "from_state": "tracking", "to_state": "infeasible",
+        "reason": "joint_limit"}) == ("feasibility", "tracking -> infeasible (joint_limit)", True)
+    assert event_log_line(schema.FEASIBILITY, {
+        "kind": "state", "from_state": "awaiting_realign", "to_state": "tracking",
+        "reason": None}) == ("feasibility", "awaiting_realign -> tracking", False)
+    assert event_log_line(schema.FEASIBILITY, {"kind": "solution", "solution_index": 2,
+                                               "n_solutions": 8}) == (
+        "feasibility", "IK solution 2 selected (of 8)", False)
+    assert event_log_line(schema.EVENTS, {"kind": "drops", "data": {"total": 3}}) == (
+        "session", 'drops: {"total": 3}', True)
+    assert event_log_line(schema.SAMPLE, {"step": 0}) is None
