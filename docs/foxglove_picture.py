@@ -2,7 +2,7 @@
 foxglove messages alone (read with the stock ``mcap`` reader): the robot scene, hand scene and
 depth cloud projected into the external camera (through ``/tf/*`` and ``/ext/calibration``), the
 egocentric and depth images, the joint plot and the log. This is the picture in docs/foxglove.md
-(no Foxglove build runs offline here).
+(npm offers no ready web build of Foxglove to screenshot).
 
     python docs/foxglove_picture.py EPISODE.mcap OUT.png [--at 0.5]
 """
