@@ -20,7 +20,12 @@ from core.board import (
 from core.kinematics import fk
 from hal.errors import ConfigError
 from hal.factory import Devices
-from hal.mock.calibration import board_points_world, handeye_poses, pointer_tip_world
+from hal.mock.calibration import (
+    board_footprint,
+    board_points_world,
+    handeye_poses,
+    pointer_tip_world,
+)
 from hal.mock.hand import hand_joints_world
 from hal.mock.headset import MockHeadset
 from hal.mock.robot import MockRobot
@@ -230,3 +235,13 @@ def test_gripper_marker_is_seen_at_eight_handeye_poses():
         for j in range(i + 1, len(rotations)):
             c = (np.trace(rotations[i].T @ rotations[j]) - 1) / 2
             assert np.degrees(np.arccos(np.clip(c, -1, 1))) > 5.0
+
+
+def test_clutter_keeps_off_the_board():
+    for seed in range(10):
+        world = MockWorld(WorldConfig(seed=seed, clutter=12))
+        lo, hi = board_footprint(world.truth().T_world_board, DEFAULT_BOARD)
+        for c in world.clutter:
+            xy = c.T_world[:2, 3]
+            reach = 0.5 * float(np.hypot(c.size[0], c.size[1]))  # the box's half diagonal
+            assert not (np.all(xy > lo - reach) and np.all(xy < hi + reach)), (seed, xy)

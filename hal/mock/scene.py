@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hal.mock.calibration import BOARD_CENTER_XY, BOARD_JITTER_M
 from hal.mock.geometry import look_at, pose, rot_z
 from hal.mock.objects import SimObject
 from hal.mock.tasks import ROIS, TASK_OBJECTS, check_task, roi
@@ -19,6 +20,11 @@ FLOOR_Z = -TABLE_HEIGHT
 
 #: Nominal robot base on the table, facing the operator (-x) [m].
 BASE_NOMINAL_XY = (0.12, 0.0)
+
+#: Half sizes (x, y) [m] of the area no clutter box centre enters around the board's nominal
+#: centre: the sheet (long side along x) turned by up to its yaw jitter, its position jitter, and
+#: 6.5 cm (more than the largest box's half diagonal).
+BOARD_KEEP_OUT_HALF = (0.14 + BOARD_JITTER_M + 0.065, 0.112 + BOARD_JITTER_M + 0.065)
 
 #: Default object colours (RGB) and the palette drawn from when colours are randomised.
 DEFAULT_COLORS = {
@@ -68,7 +74,8 @@ def random_objects(task: str, rng: np.random.Generator, randomize_colors: bool) 
 
 
 def random_clutter(task: str, n: int, rng: np.random.Generator) -> list[Clutter]:
-    """``n`` distractor boxes on the table, away from the ROIs and the robot base."""
+    """``n`` distractor boxes on the table, away from the ROIs, the robot base and the
+    calibration board."""
     out: list[Clutter] = []
     tries = 0
     while len(out) < n and tries < 200 * max(n, 1):
@@ -78,6 +85,8 @@ def random_clutter(task: str, n: int, rng: np.random.Generator) -> list[Clutter]
             continue
         if np.hypot(*(xy - np.array(BASE_NOMINAL_XY))) < 0.16:
             continue
+        if np.all(np.abs(xy - np.array(BOARD_CENTER_XY)) < BOARD_KEEP_OUT_HALF):
+            continue  # the calibration board lies there
         if any(np.hypot(*(xy - c.T_world[:2, 3])) < 0.1 for c in out):
             continue
         size = (float(rng.uniform(0.03, 0.07)), float(rng.uniform(0.03, 0.07)),
