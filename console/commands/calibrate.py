@@ -7,13 +7,14 @@ import argparse
 import select
 import sys
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 
 from console.cli import add_common, emit, fail
-from core.board import DEFAULT_BOARD, board_texture
+from core.board import DEFAULT_BOARD, board_texture, touch_points
 from core.poses import translation
 from core.rigid_fit import CalibrationError
 from core.robot import GRIPPER
@@ -102,7 +103,7 @@ def _calibrate(args: argparse.Namespace, run: Run, *, images: bool, robot: bool)
 
 
 def _report(args: argparse.Namespace, res: CalibrationResult, path: Path,
-            error: tuple[float, float] | None) -> int:  # fmt: skip
+            error: TruthError | None) -> int:  # fmt: skip
     limit = calibrations.MAX_RESIDUAL_MM[res.kind]
     payload: dict[str, object] = {
         "kind": res.kind, "camera": args.camera, "method": res.method,
@@ -115,23 +116,41 @@ def _report(args: argparse.Namespace, res: CalibrationResult, path: Path,
             + ", ".join(f"{r:.1f}" for r in res.residuals_mm[:12])
             + (" ..." if len(res.residuals_mm) > 12 else ""))  # fmt: skip
     if error is not None:
-        payload.update(error_mm=round(error[0], 3), error_deg=round(error[1], 4))
-        text += f"\nmock world: {error[0]:.1f} mm, {error[1]:.2f} deg from the truth"
+        payload.update(error_mm=round(error.pose_mm, 3), error_deg=round(error.pose_deg, 4),
+                       error_board_mm=round(error.board_mm, 3))  # fmt: skip
+        text += (f"\nmock world: {error.pose_mm:.1f} mm, {error.pose_deg:.2f} deg from the true "
+                 f"pose; the rings {error.board_mm:.1f} mm from where they are")  # fmt: skip
     emit(args, payload, text)
     return 0
 
 
-def _truth_error(devices: Devices, res: CalibrationResult) -> tuple[float, float] | None:
-    """On the mock world, how far the result is from the world's true pose (translation [mm],
-    rotation [deg]): the one place the CLI reads ``MockWorld.truth()``. The mock's track
-    frame is its world frame."""
+@dataclass(frozen=True)
+class TruthError:
+    """How far a calibration is from the mock world's truth. pose_mm / pose_deg: the
+    calibrated pose's translation [mm] and rotation [deg] error; board_mm: RMS displacement [mm]
+    of the board's rings mapped by it (the error where it is used: the table, not the camera's
+    origin a metre away)."""
+
+    pose_mm: float
+    pose_deg: float
+    board_mm: float
+
+
+def _truth_error(devices: Devices, res: CalibrationResult) -> TruthError | None:
+    """On the mock world, the result against the world's truth: the one place the CLI reads
+    ``MockWorld.truth()``. The mock's track frame is its world frame."""
     if devices.world is None:
         return None
     t = devices.world.truth()
     T_true = t.T_world_cam
     if res.kind == "base_cam":
         T_true = np.linalg.inv(t.T_world_base) @ t.T_world_cam
-    return pose_difference(res.T, T_true)
+    T_cam_board = np.linalg.inv(t.T_world_cam) @ t.T_world_board
+    rings = np.array([p.p_board for p in touch_points(t.board)])
+    p_cam = rings @ T_cam_board[:3, :3].T + T_cam_board[:3, 3]
+    d = p_cam @ (res.T[:3, :3] - T_true[:3, :3]).T + (res.T[:3, 3] - T_true[:3, 3])
+    mm, deg = pose_difference(res.T, T_true)
+    return TruthError(mm, deg, float(np.sqrt(np.mean(np.sum(d**2, axis=1)))) * 1000.0)
 
 
 def _say(text: str) -> None:
