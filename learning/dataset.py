@@ -310,6 +310,10 @@ class ChunkDataset(torch.utils.data.Dataset[dict[str, torch.Tensor]]):
     Each item: images (V, 3, H, W) float32 in [0, 1] at ``image_hw``; state (16,), actions
     (chunk, 16), is_pad (chunk,) bool, action_valid (16,) bool. Missing dims are 0 after
     normalisation (and masked out of the loss).
+
+    ``cache_bytes``: when every frame, decoded and resized to ``image_hw`` (uint8), fits in
+    this many bytes, all are decoded once here and items read them from memory (``cached``);
+    otherwise each item decodes its JPEGs (then read items in DataLoader workers).
     """
 
     def __init__(
@@ -320,6 +324,7 @@ class ChunkDataset(torch.utils.data.Dataset[dict[str, torch.Tensor]]):
         stats: DatasetStats | None = None,
         robot_line: bool = True,
         action_position: str = "absolute",
+        cache_bytes: int = 0,
     ) -> None:
         if action_position not in features.ACTION_POSITIONS:
             raise DatasetError(
@@ -344,6 +349,23 @@ class ChunkDataset(torch.utils.data.Dataset[dict[str, torch.Tensor]]):
             for variant in ((False, True) if robot_line and e.has_alt else (False,))
             for t in range(len(e.steps) - 1)
         ]
+        h, w = image_hw
+        need = sum(len(off) - 1 for e in self.episodes for _, off in e.jpeg.values()) * h * w * 3
+        #: Decoded frames by episode and view, (T, H, W, 3) uint8, when they fit the budget.
+        self.frames: list[dict[str, NDArray[np.uint8]]] | None = None
+        if need <= cache_bytes:
+            self.frames = [
+                {
+                    v: np.stack([self.decode(e, v, t) for t in range(len(off) - 1)])
+                    for v, (_, off) in e.jpeg.items()
+                }
+                for e in self.episodes
+            ]
+
+    @property
+    def cached(self) -> bool:
+        """Whether every frame is held decoded in memory (see the class docstring)."""
+        return self.frames is not None
 
     @property
     def rate_hz(self) -> float:
@@ -404,13 +426,18 @@ class ChunkDataset(torch.utils.data.Dataset[dict[str, torch.Tensor]]):
     def __len__(self) -> int:
         return len(self.index)
 
-    def image(self, ep: LoadedEpisode, view: str, t: int) -> NDArray[np.uint8]:
+    def decode(self, ep: LoadedEpisode, view: str, t: int) -> NDArray[np.uint8]:
+        """Frame t of ``view``, decoded and resized to ``image_hw``: (H, W, 3) uint8 RGB."""
         return resize_for_model(decode_jpeg(*ep.jpeg[view], t), self.image_hw)
 
     def __getitem__(self, k: int) -> dict[str, torch.Tensor]:
         i, t, variant = self.index[k]
         ep = self.episodes[i]
-        imgs = np.stack([self.image(ep, alt_view(v) if variant else v, t) for v in VIEWS])
+        views = [alt_view(v) if variant else v for v in VIEWS]
+        if self.frames is None:
+            imgs = np.stack([self.decode(ep, v, t) for v in views])
+        else:
+            imgs = np.stack([self.frames[i][v][t] for v in views])
         actions, is_pad = chunk_at(ep.steps, t, self.chunk_size)
         if self.action_position == "relative":
             actions = features.relative_positions(actions, ep.steps[t])

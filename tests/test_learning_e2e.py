@@ -62,8 +62,8 @@ def test_train_save_resume_deploy(dataset, tmp_path, capsys, monkeypatch) -> Non
     out = capsys.readouterr().out
     assert "step 4/5" in out and "step 5/5" in out and "it/s" in out
     assert len((run / "metrics.jsonl").read_text().splitlines()) == 5
-    with pytest.raises(FileExistsError):
-        main([*args, "--steps", "3"])
+    assert main([*args, "--steps", "3"]) == 2  # a run is there already: an error, not a new run
+    assert "already holds a run" in capsys.readouterr().err
     bundle = load_policy(run)
     assert bundle.step == 5
     with pytest.raises(ConfigMismatchError, match="another config"):

@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from console.cli import add_common, emit, positive_int
+from console.cli import add_common, emit, fail, positive_int
 from console.cli_common import resolve
 from sessions.paths import data_dir, datasets_dir, runs_dir
 
@@ -23,7 +23,7 @@ def progress_line(p: TrainProgress) -> str:
     """The human progress line (format documented in docs/learning.md)."""
     return (
         f"step {p.step}/{p.total_steps} loss {p.loss:.4f} l1 {p.l1:.4f} kl {p.kl:.4f} "
-        f"lr {p.lr:.2e} it/s {p.it_s:.2f} eta {int(p.eta_s)}s"
+        f"lr {p.lr:.2e} it/s {p.it_s:.2f} data {100 * p.data_wait:.0f}% eta {int(p.eta_s)}s"
     )
 
 
@@ -61,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     from learning.act import preset
-    from learning.train import TrainOptions, train
+    from learning.train import TrainOptions, pick_device, train
 
     root = data_dir(args.data_dir)
     config = preset(args.preset)
@@ -71,6 +71,10 @@ def run(args: argparse.Namespace) -> int:
         config = config.replace(pretrained_backbone=str(Path(args.pretrained).resolve()))
     if args.threads:
         torch.set_num_threads(args.threads)
+    try:
+        pick_device(args.device)
+    except ValueError as exc:
+        return fail(args, f"--device {args.device}: {exc}")
     opts = TrainOptions(
         dataset=resolve(args.dataset, datasets_dir(root)),
         out=resolve(args.out, runs_dir(root)),
@@ -81,6 +85,10 @@ def run(args: argparse.Namespace) -> int:
         device=args.device,
         log_every=args.log_every,
         save_every=args.save_every,
+        precision=args.precision,
+        compile=args.compile,
+        cache_mb=args.cache_mb,
+        workers=args.workers,
     )
 
     def show(p: TrainProgress) -> None:
@@ -96,8 +104,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train", help="train an ACT policy on a processed dataset")
     p.add_argument("--dataset", required=True, help="dataset folder or name under datasets/")
     p.add_argument("--out", required=True, help="run folder or name under runs/")
-    p.add_argument("--preset", default="cpu", choices=["paper", "cpu"],
-                   help="model and schedule: the paper's, or small enough for a CPU")
+    p.add_argument(
+        "--preset",
+        default="cpu",
+        choices=["paper", "cpu"],
+        help="model and schedule: the paper's, or small enough for a CPU",
+    )
     p.add_argument("--steps", type=int, default=None, help="optimiser steps (default: preset)")
     p.add_argument("--batch", type=int, default=None, help="batch size (default: preset)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
@@ -105,6 +117,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--device", default="auto", help="auto | cuda | mps | cpu")
     p.add_argument("--seed", type=int, default=0, help="random seed")
     p.add_argument("--threads", type=positive_int, default=None, help="torch CPU threads")
+    p.add_argument(
+        "--precision",
+        choices=("auto", "fp32", "bf16"),
+        default="auto",
+        help="bf16 autocast (auto: on CUDA and on CPUs with native bfloat16)",
+    )
+    p.add_argument("--compile", action="store_true", help="torch.compile the model")
+    p.add_argument("--cache-mb", type=int, default=2048, help="memory for decoded frames [MiB]")
+    p.add_argument(
+        "--workers", type=int, default=None, help="DataLoader workers when frames are not cached"
+    )
     p.add_argument(
         "--pretrained",
         default=None,

@@ -1,7 +1,7 @@
 """The ACT policy: config and presets, ResNet18 backbone, transformer, the CVAE model."""
 
 from learning.act.config import PRESETS, ACTConfig, ConfigMismatchError, preset
-from learning.act.model import ACT, ACTLoss, kl_to_standard_normal, masked_l1
+from learning.act.model import ACT, ACTLoss, act_loss, kl_to_standard_normal, masked_l1
 
 __all__ = [
     "ACT",
@@ -9,6 +9,7 @@ __all__ = [
     "ACTConfig",
     "ACTLoss",
     "ConfigMismatchError",
+    "act_loss",
     "kl_to_standard_normal",
     "masked_l1",
     "preset",

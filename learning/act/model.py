@@ -23,6 +23,9 @@ from learning.act.position import sine_position_1d, sine_position_2d
 from learning.act.speed import DEFAULT_SPEED, Speed
 from learning.act.transformer import Attention, Decoder, Encoder
 
+#: The model's call (or a wrapper's): (images, state, actions, is_pad) -> (chunk, mu, logvar).
+Forward = Callable[..., tuple[Tensor, Tensor | None, Tensor | None]]
+
 
 @dataclass(frozen=True)
 class ACTLoss:
@@ -95,7 +98,7 @@ class ACT(nn.Module):
         self.register_buffer(
             "img_std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False
         )
-        self._compiled: Callable[..., tuple[Tensor, Tensor | None, Tensor | None]] | None = None
+        self._compiled: Forward | None = None
         self.set_speed(speed)
 
     def set_speed(self, speed: Speed) -> None:
@@ -212,15 +215,28 @@ class ACT(nn.Module):
         action_valid: Tensor,
     ) -> ACTLoss:
         """Training loss on one batch (see ``ACTLoss``)."""
-        c = self.config
-        if actions.shape[1:] != (c.chunk_size, c.action_dim):
-            raise ValueError(
-                f"actions must be (B, {c.chunk_size}, {c.action_dim}), got {tuple(actions.shape)}"
-            )
-        # unavailable dims carry no information: hide them from the CVAE encoder too
-        actions = actions.masked_fill(~action_valid[:, None, :], 0.0)
-        pred, mu, logvar = self(images, state, actions, is_pad)
-        assert mu is not None and logvar is not None
-        l1 = masked_l1(pred, actions, is_pad, action_valid)
-        kl = kl_to_standard_normal(mu, logvar)
-        return ACTLoss(l1 + c.kl_weight * kl, l1, kl)
+        return act_loss(self, self.config, images, state, actions, is_pad, action_valid)
+
+
+def act_loss(
+    net: Forward,
+    c: ACTConfig,
+    images: Tensor,
+    state: Tensor,
+    actions: Tensor,
+    is_pad: Tensor,
+    action_valid: Tensor,
+) -> ACTLoss:
+    """``ACT.loss`` through ``net``: the model, or a wrapper whose call runs the model's forward
+    (DistributedDataParallel, whose gradient averaging needs its own forward to run)."""
+    if actions.shape[1:] != (c.chunk_size, c.action_dim):
+        raise ValueError(
+            f"actions must be (B, {c.chunk_size}, {c.action_dim}), got {tuple(actions.shape)}"
+        )
+    # unavailable dims carry no information: hide them from the CVAE encoder too
+    actions = actions.masked_fill(~action_valid[:, None, :], 0.0)
+    pred, mu, logvar = net(images, state, actions, is_pad)
+    assert mu is not None and logvar is not None
+    l1 = masked_l1(pred.float(), actions, is_pad, action_valid)
+    kl = kl_to_standard_normal(mu.float(), logvar.float())
+    return ACTLoss(l1 + c.kl_weight * kl, l1, kl)
