@@ -34,9 +34,12 @@ from hal.types import ControllerState, FloatArray, RgbdFrame
 from sessions.builder import SimulatedLink, live_config, session_devices
 from sessions.events import (
     BaseMoved,
+    CalibrationDrift,
+    CameraAnchored,
     LinkChanged,
     RecorderFailed,
     RecordingPaused,
+    RecordingRefused,
     RecordingResumed,
     RecordingStarted,
     RecordingStopped,
@@ -85,6 +88,14 @@ def describe_event(ev: SessionEvent) -> tuple[str, Severity]:
             return f"error: {ev.message}", "error"
         case SamplesDropped():
             return f"recorder dropped {ev.total} samples", "warning"
+        case RecordingRefused():
+            return ev.message, "error"
+        case CameraAnchored():
+            res = "" if ev.residual_mm is None else f" ({ev.residual_mm:.1f} mm)"
+            return f"calibration: camera re-anchored from the {ev.source}{res}", "information"
+        case CalibrationDrift():
+            return (f"calibration drift: the board puts the camera {ev.distance_mm:.0f} mm / "
+                    f"{ev.angle_deg:.1f} deg away; recalibrate", "warning")  # fmt: skip
     return type(ev).__name__, "information"
 
 

@@ -16,9 +16,12 @@ from hal.config import HalConfig, MockHeadsetConfig
 from hal.types import Feedback, FeedbackState, LinkStatus
 from sessions.events import (
     BaseMoved,
+    CalibrationDrift,
+    CameraAnchored,
     LinkChanged,
     RecorderFailed,
     RecordingPaused,
+    RecordingRefused,
     RecordingResumed,
     RecordingStarted,
     RecordingStopped,
@@ -57,6 +60,12 @@ EVENTS: list[tuple[SessionEvent, str, str]] = [
     (RecorderFailed(1, "disk full: kept 3"), "recorder error: disk full: kept 3", "error"),
     (SessionFailed(1, "camera timed out"), "error: camera timed out", "error"),
     (SamplesDropped(1, 12), "recorder dropped 12 samples", "warning"),
+    (RecordingRefused(1, "cannot record: run `armimic calibrate camera`"),
+     "cannot record: run `armimic calibrate camera`", "error"),
+    (CameraAnchored(1, "board", 3.04), "calibration: camera re-anchored from the board (3.0 mm)",
+     "information"),
+    (CalibrationDrift(1, 14.2, 0.8),
+     "calibration drift: the board puts the camera 14 mm / 0.8 deg away; recalibrate", "warning"),
 ]  # fmt: skip
 
 
