@@ -47,14 +47,9 @@ FAKE_SIZE = (640, 480)  # what the page asks for; Chromium's fake device deliver
 
 HEAD_P = [0.2, 1.55, 0.1]
 HEAD_YAW_AMPLITUDE = 0.5  # rad
-HEAD_YAW_OMEGA = 1.5  # rad/s: at most 0.75 rad/s of head turn
-#: The page stamps an image with the XR frame pose nearest its exposure, at most 50 ms away
-#: (camera.js POSE_MATCH_MS); at 0.75 rad/s that is 0.0375 rad, plus a little for the one-frame
-#: order between this script's rAF and IWER's frame.
-YAW_TOL = 0.05
+HEAD_YAW_OMEGA = 1.5  # rad/s: up to 0.75 rad/s of head turn, 0.02 rad in 30 ms
 
-#: The head turns with the page's clock (performance.now(), the clock of XR frame times and of
-#: video frames' captureTime): yaw(t) = A sin(w t), t in s.
+#: The head turns with the page's clock: yaw(t) = A sin(w t), t = performance.now() [s].
 HEAD_MOTION = f"""
 ;(() => {{
   const d = window.__iwer;
@@ -68,6 +63,29 @@ HEAD_MOTION = f"""
 }})();
 """
 
+#: The truth, read by the test around the page's code: every XR frame's time [ms] and viewer
+#: pose (WebXR, local-floor) once ``window.__truthSpace`` is set.
+RECORD_XR_FRAMES = """
+;(() => {
+  const frames = (window.__xrFrames = []);
+  const request = IWER.XRSession.prototype.requestAnimationFrame;
+  IWER.XRSession.prototype.requestAnimationFrame = function (callback) {
+    return request.call(this, (t, frame) => {
+      const view = window.__truthSpace && frame.getViewerPose(window.__truthSpace);
+      if (view && (!frames.length || frames[frames.length - 1].t !== t)) {
+        const { position: p, orientation: q } = view.transform;
+        frames.push({ t, p: [p.x, p.y, p.z], q: [q.x, q.y, q.z, q.w] });
+        if (frames.length > 4000) frames.shift();
+      }
+      callback(t, frame);
+    });
+  };
+})();
+"""
+START_RECORDING = """async () => {
+  window.__truthSpace = await window.__iwer.activeSession.requestReferenceSpace('local-floor');
+}"""
+
 #: A browser without the camera API (MediaDevices), as on an old Quest Browser.
 NO_MEDIA_DEVICES = """
 ;Object.defineProperty(Navigator.prototype, 'mediaDevices',
@@ -75,19 +93,16 @@ NO_MEDIA_DEVICES = """
 """
 
 
-def head_yaw_at(t_ns: int) -> float:
-    return HEAD_YAW_AMPLITUDE * math.sin(HEAD_YAW_OMEGA * t_ns / 1e9)
-
-
-def expected_T_head(t_ns: int) -> np.ndarray:
-    yaw = head_yaw_at(t_ns)
-    return track_from_webxr(HEAD_P, [0.0, math.sin(yaw / 2), 0.0, math.cos(yaw / 2)])
-
-
 def rotation_error(A: np.ndarray, B: np.ndarray) -> float:
     """Angle [rad] of the rotation between two poses."""
     c = (np.trace(A[:3, :3].T @ B[:3, :3]) - 1) / 2
     return float(math.acos(max(-1.0, min(1.0, c))))
+
+
+def nearest_frames(frames: list[dict[str, Any]], t_ns: int) -> list[tuple[float, np.ndarray]]:
+    """The two XR frames nearest ``t_ns``: (distance [ms], T_head in track)."""
+    by_dt = sorted(frames, key=lambda f: abs(f["t"] - t_ns / 1e6))[:2]
+    return [(abs(f["t"] - t_ns / 1e6), track_from_webxr(f["p"], f["q"])) for f in by_dt]
 
 
 @pytest.fixture(scope="module")
@@ -191,8 +206,9 @@ def pose_link_figures(pages: list[tuple[Page, QuestHeadsetLink]], n_samples: int
 def test_images_arrive_with_the_head_pose_at_exposure_at_about_10_hz(
     camera_browser: Browser, link: QuestHeadsetLink
 ) -> None:
-    page, errors = open_page(camera_browser, link.page_url, HEAD_MOTION)
+    page, errors = open_page(camera_browser, link.page_url, HEAD_MOTION + RECORD_XR_FRAMES)
     try:
+        page.evaluate(START_RECORDING)
         page.wait_for_function("armimic.camera.status !== 'starting'", timeout=10_000)
         camera = page.evaluate("armimic.camera")
         assert camera["status"] == "on", camera
@@ -200,8 +216,9 @@ def test_images_arrive_with_the_head_pose_at_exposure_at_about_10_hz(
         page.wait_for_function("armimic.imageLink && armimic.imageLink.state === 'ready'",
                                timeout=10_000)  # fmt: skip
         assert any(line.startswith("camera: on") for line in page.evaluate("armimic.hud.lines"))
-        images, samples = collect(link, 30)
+        images, _ = collect(link, 30)
         camera = page.evaluate("armimic.camera")
+        frames = page.evaluate("window.__xrFrames")
     finally:
         page.close()
     assert not errors, errors[:5]
@@ -210,26 +227,29 @@ def test_images_arrive_with_the_head_pose_at_exposure_at_about_10_hz(
     seqs = [i.seq for i in images]
     assert seqs == sorted(seqs)
     assert all(b.headset_t_ns > a.headset_t_ns for a, b in itertools.pairwise(images))
+    assert camera["timing"] == "captureTime"  # exposure from requestVideoFrameCallback
     rate = send_rate_hz(images)
     assert 8.0 <= rate <= 11.0, f"{rate:.1f} Hz of images; camera {camera}"
     # Every image sent up to the last one seen was accepted (the hello is seq 1), none rejected;
     # the test sees only the newest at each poll (latest wins), so not all of them.
     assert link.health().images >= images[-1].seq - 1 and link.health().rejected == 0
 
-    # Each image carries the head pose at its exposure: the emulated head there, within what
-    # 50 ms of head turn allows; and the samples' own poses check the clock assumption.
-    for s in samples[-60:]:
-        assert np.allclose(s.T_head[:3, 3], expected_T_head(s.headset_t_ns)[:3, 3], atol=F32_TOL)
-        assert rotation_error(s.T_head, expected_T_head(s.headset_t_ns)) < 0.02
-    worst = 0.0
+    # Each image carries the head pose of the XR frame nearest its exposure (the head turns:
+    # the pose of any later frame, e.g. when the JPEG was ready, is another pose).
+    assert frames and frames[0]["t"] * 1e6 < images[0].headset_t_ns
+    misses = []
     for img in images:
         assert img.T_head is not None and np.all(np.isfinite(img.T_head))
-        expected = expected_T_head(img.headset_t_ns)
-        assert np.allclose(img.T_head[:3, 3], expected[:3, 3], atol=F32_TOL)
-        worst = max(worst, rotation_error(img.T_head, expected))
+        (dt, nearest), (dt2, second) = nearest_frames(frames, img.headset_t_ns)
+        assert dt <= 50.0  # the page sends none without an XR frame this close
+        ok = np.allclose(img.T_head, nearest, atol=F32_TOL) or (
+            dt2 - dt < 1.0 and np.allclose(img.T_head, second, atol=F32_TOL)
+        )  # a tie
+        if not ok:
+            misses.append((img.seq, round(dt, 1), rotation_error(img.T_head, nearest)))
         # The browser exposes no intrinsics and no lens pose: the page sends none.
         assert img.intrinsics is None and img.T_head_cam is None
-    assert worst < YAW_TOL, f"head pose {worst:.3f} rad off the pose at exposure"
+    assert not misses, f"images not stamped with the pose at exposure: {misses}"
     yaws = [math.atan2(i.T_head[1, 0], i.T_head[0, 0]) for i in images if i.T_head is not None]
     assert max(yaws) - min(yaws) > 0.3  # the head really turned while the images were taken
 

@@ -5,9 +5,11 @@
 // and no lens pose, so the images go out without them (docs/protocol.md).
 //
 // Every ~100 ms a video frame is taken (requestVideoFrameCallback: its metadata.captureTime is
-// the exposure, on the same performance.now() clock as the XR frame times), stamped with the
-// head pose of the XR frame closest to that exposure, turned into an ImageBitmap and encoded to
-// JPEG in a Worker (OffscreenCanvas.convertToBlob), so the render loop never waits for it.
+// the exposure, on the same performance.now() clock as the XR frame times) and encoded to JPEG
+// in a Worker (OffscreenCanvas.convertToBlob), so the render loop never waits for it. The image
+// goes out with the head pose of the XR frame closest to its exposure, once an XR frame at or
+// after the exposure has run (the frame callback comes before that tick's XR frame, which may
+// be the closest).
 
 import { CAMERA_ON } from './protocol.js';
 
@@ -68,11 +70,23 @@ export class PoseHistory {
   constructor(size = POSE_HISTORY) {
     this.size = size;
     this.items = [];
+    this.listeners = [];
+  }
+
+  /** fn() after each push. */
+  subscribe(fn) {
+    this.listeners.push(fn);
   }
 
   push(tMs, head) {
     this.items.push({ tMs, head });
     if (this.items.length > this.size) this.items.shift();
+    for (const fn of this.listeners) fn();
+  }
+
+  /** Time [ms] of the newest XR frame, or -Infinity. */
+  get newestMs() {
+    return this.items.length ? this.items[this.items.length - 1].tMs : -Infinity;
   }
 
   /** The XR frame closest to tMs: {tMs, head, dtMs}, or null when there is none. */
@@ -111,6 +125,7 @@ export class HeadCamera {
   constructor({ poses, onImage, onStatus = () => {}, container = null,
     periodMs = IMAGE_PERIOD_MS }) {
     this.poses = poses;
+    poses.subscribe(() => this._flush());
     this.container = container;
     this.onImage = onImage;
     this.onStatus = onStatus;
@@ -119,7 +134,8 @@ export class HeadCamera {
     this.worker = null;
     this.track = null;
     this.busy = false;
-    this.pending = null; // the frame in the encoder: {tMs, head}
+    this.pending = null; // exposure [ms] of the frame in the encoder
+    this.encoded = null; // {tMs, jpeg} waiting for an XR frame at or after its exposure
     this.nextDueMs = -Infinity; // exposure time [ms] of the next frame to take
     this.lastCallbackMs = null;
     this.timer = null;
@@ -209,6 +225,7 @@ export class HeadCamera {
       height: settings.height ?? video.videoHeight,
     });
     if (typeof video.requestVideoFrameCallback === 'function') {
+      this.lastCallbackMs = performance.now(); // the watchdog's grace for the first frame
       video.requestVideoFrameCallback((now, meta) => this._onVideoFrame(now, meta));
       this.timer = setInterval(() => this._watchdog(), FRAME_CALLBACK_WATCHDOG_MS / 2);
     } else {
@@ -224,6 +241,8 @@ export class HeadCamera {
     if (this.worker) this.worker.terminate();
     this.worker = null;
     this.busy = false;
+    this.pending = null;
+    this.encoded = null;
   }
 
   /** requestVideoFrameCallback stopped (or never started) while the track lives: use a timer. */
@@ -256,16 +275,14 @@ export class HeadCamera {
       this.state.skipped.busy += 1;
       return;
     }
-    const pose = this.poses.closest(tMs);
-    if (!pose || pose.dtMs > POSE_MATCH_MS) {
+    if (tMs - this.poses.newestMs > POSE_MATCH_MS) {
       this.state.skipped.noPose += 1; // not in XR, or the XR loop stalled
       return;
     }
     // On schedule; after a stall, one short interval at most instead of a burst.
     this.nextDueMs = Math.max(this.nextDueMs + this.periodMs, tMs + this.periodMs / 2);
-    this.busy = true;
-    this.state.lastPoseDtMs = pose.dtMs;
-    this.pending = { tMs, head: pose.head };
+    this.busy = true; // until this frame is sent or dropped: one in flight
+    this.pending = tMs;
     grabFrame(this.video).then(
       (frame) => {
         if (!this.worker) {
@@ -283,16 +300,31 @@ export class HeadCamera {
   }
 
   _encoded({ id, jpeg, error }) {
-    this.busy = false;
-    const pending = this.pending;
-    this.pending = null;
     if (error) {
       this.off(`JPEG encoding failed: ${error}`);
       return;
     }
-    if (!pending || pending.tMs !== id) return;
+    if (this.pending !== id) return; // from before a restart
+    this.pending = null;
     this.state.encoded += 1;
-    if (this.onImage({ tMs: pending.tMs, jpeg: new Uint8Array(jpeg), head: pending.head })) {
+    this.encoded = { tMs: id, jpeg: new Uint8Array(jpeg) };
+    this._flush();
+  }
+
+  /** Send the encoded image once an XR frame at or after its exposure ran (or drop it when no
+   * frame is near enough). */
+  _flush() {
+    const image = this.encoded;
+    if (!image || this.poses.newestMs < image.tMs) return;
+    this.encoded = null;
+    this.busy = false;
+    const pose = this.poses.closest(image.tMs);
+    if (!pose || pose.dtMs > POSE_MATCH_MS) {
+      this.state.skipped.noPose += 1;
+      return;
+    }
+    this.state.lastPoseDtMs = pose.dtMs;
+    if (this.onImage({ tMs: image.tMs, jpeg: image.jpeg, head: pose.head })) {
       this.state.sent += 1;
     } else {
       this.state.skipped.notSent += 1;
