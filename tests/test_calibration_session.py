@@ -60,6 +60,11 @@ def truth(devices: Devices) -> tuple[np.ndarray, np.ndarray]:
     return t.T_world_cam, t.T_world_base
 
 
+def known(T: np.ndarray | None) -> np.ndarray:
+    assert T is not None
+    return T
+
+
 def session(devices: Devices, data: Path, **config: object) -> LiveSession:
     return LiveSession(devices, LiveConfig(data_dir=str(data), **config))  # type: ignore[arg-type]
 
@@ -108,8 +113,8 @@ def test_stored_calibrations_place_camera_base_and_table(hidden_devices: Devices
     assert st.calibration is not None and st.calibration.source == "stored"
     assert st.calibration_text == "calibration: touch 4.1 mm, 2 h ago"
     assert st.environment_off is None and s.recording_refusal() is None
-    np.testing.assert_allclose(s._T_track_cam, T_world_cam, atol=1e-9)
-    np.testing.assert_allclose(s._T_track_base, T_world_base, atol=1e-9)
+    np.testing.assert_allclose(known(s._T_track_cam), T_world_cam, atol=1e-9)
+    np.testing.assert_allclose(known(s._T_track_base), T_world_base, atol=1e-9)
     # the board lies on the table: its plane seen by the camera is the table top (z = 0 of the
     # mock world), here in the base frame
     table = s.tracker.monitor.config.table_z  # type: ignore[attr-defined]
@@ -127,7 +132,7 @@ def test_an_old_track_base_file_is_migrated_once_to_cam_base(hidden_devices: Dev
     save_calibration(tmp_path, CalibrationFile("track_cam", T_world_cam, "board", residual_mm=2.0))
     save_base(tmp_path, "default", T_world_base)  # the old format: base in the tracking frame
     s = session(hidden_devices, tmp_path)
-    np.testing.assert_allclose(s._T_track_base, T_world_base, atol=1e-9)
+    np.testing.assert_allclose(known(s._T_track_base), T_world_base, atol=1e-9)
     migrated = current(tmp_path, "cam_base")
     assert migrated is not None
     np.testing.assert_allclose(T_world_cam @ migrated.T, T_world_base, atol=1e-9)
@@ -142,7 +147,7 @@ def test_a_robot_calibration_places_the_base_for_collection(hidden_devices: Devi
     save_calibration(tmp_path, CalibrationFile("base_cam", invert(T_world_base) @ T_world_cam,
                                                "touch", residual_mm=0.5))  # fmt: skip
     s = session(hidden_devices, tmp_path)
-    np.testing.assert_allclose(s._T_track_base, T_world_base, atol=1e-9)
+    np.testing.assert_allclose(known(s._T_track_base), T_world_base, atol=1e-9)
 
 
 def test_the_revealed_world_needs_no_calibration(tmp_path: Path) -> None:
@@ -231,7 +236,7 @@ def test_the_board_re_anchors_a_session_and_flags_a_stored_pose_that_drifted(
     assert isinstance(anchored, CameraAnchored) and anchored.source == "board"
     st = s.status()
     assert st.calibration is not None and st.calibration_text.startswith("re-anchored from board")
-    assert pose_difference(s._T_track_cam, T_world_cam)[0] < 10.0
+    assert pose_difference(known(s._T_track_cam), T_world_cam)[0] < 10.0
     assert s.recording_refusal() is None
     moved = T_world_cam.copy()
     moved[:3, 3] += (0.03, 0.0, 0.0)  # the camera was nudged 3 cm since it was calibrated
