@@ -27,7 +27,7 @@ from hal.quest.config import QuestConfig
 from hal.quest.link import QuestHeadsetLink
 from hal.quest.model_json import robot_model_json
 from hal.quest.responder import Responder
-from hal.types import EgocentricImage, HeadsetSample
+from hal.types import EgocentricImage
 from tests.test_webxr_client import (
     CHROMIUM_ARGS,
     F32_TOL,
@@ -145,23 +145,18 @@ def open_page(browser: Browser, url: str, boot: str) -> tuple[Page, list[str]]:
 
 
 def collect(link: QuestHeadsetLink, n_images: int, timeout_s: float = 30.0
-            ) -> tuple[list[EgocentricImage], list[HeadsetSample]]:  # fmt: skip
-    """Every new image (the newest is polled far faster than 10 Hz) and the samples read, until
-    ``n_images`` arrived."""
+            ) -> list[EgocentricImage]:  # fmt: skip
+    """Every new image (the newest, polled far faster than 10 Hz), until ``n_images`` arrived."""
     images: dict[int, EgocentricImage] = {}
-    samples: list[HeadsetSample] = []
 
     def step() -> int:
-        s = link.read_next(0.01)
-        if s is not None:
-            samples.append(s)
         img = link.read_image(1.0)
         if img is not None:
             images[img.seq] = img
         return len(images)
 
     wait_until(step, lambda n: n >= n_images, timeout_s, f"{n_images} images at the console")
-    return [images[k] for k in sorted(images)], samples
+    return [images[k] for k in sorted(images)]
 
 
 def send_rate_hz(items: list[Any]) -> float:
@@ -216,7 +211,7 @@ def test_images_arrive_with_the_head_pose_at_exposure_at_about_10_hz(
         page.wait_for_function("armimic.imageLink && armimic.imageLink.state === 'ready'",
                                timeout=10_000)  # fmt: skip
         assert any(line.startswith("camera: on") for line in page.evaluate("armimic.hud.lines"))
-        images, _ = collect(link, 30)
+        images = collect(link, 30)
         camera = page.evaluate("armimic.camera")
         frames = page.evaluate("window.__xrFrames")
     finally:
@@ -229,6 +224,10 @@ def test_images_arrive_with_the_head_pose_at_exposure_at_about_10_hz(
     assert all(b.headset_t_ns > a.headset_t_ns for a, b in itertools.pairwise(images))
     assert camera["timing"] == "captureTime"  # exposure from requestVideoFrameCallback
     rate = send_rate_hz(images)
+    print(
+        f"images {rate:.1f} Hz, {np.mean([len(i.jpeg) for i in images]) / 1024:.0f} KiB JPEG, "
+        f"pose {camera['lastPoseDtMs']:.1f} ms from exposure (last); skipped {camera['skipped']}"
+    )
     assert 8.0 <= rate <= 11.0, f"{rate:.1f} Hz of images; camera {camera}"
     # Every image sent up to the last one seen was accepted (the hello is seq 1), none rejected;
     # the test sees only the newest at each poll (latest wins), so not all of them.
