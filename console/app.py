@@ -33,7 +33,7 @@ class ArmimicApp(App[None]):
 
     TITLE = "ARMimic"
     CSS_PATH = "app.tcss"
-    #: The screens' keys are 1-5 (or F1-F5); the footer shows them as one group to leave room
+    #: The screens' keys are 1-5 (or F1-F5); the footer shows 1-4 as one group to leave room
     #: for each screen's own keys at 80 columns. `?` lists every key of the current screen.
     SCREENS_GROUP = Binding.Group("Screen", compact=True)
     BINDINGS: ClassVar[list[BindingType]] = [
@@ -41,7 +41,8 @@ class ArmimicApp(App[None]):
         Binding("2,f2", "switch_mode('episodes')", "Episodes screen", group=SCREENS_GROUP),
         Binding("3,f3", "switch_mode('training')", "Training screen", group=SCREENS_GROUP),
         Binding("4,f4", "switch_mode('deploy')", "Deploy screen", group=SCREENS_GROUP),
-        Binding("5,f5", "switch_mode('calibration')", "Calibration screen", group=SCREENS_GROUP),
+        # not in the footer: "12345" would push Quit off the Live screen's at 80 columns
+        Binding("5,f5", "switch_mode('calibration')", "Calibration screen", show=False),
         Binding("question_mark", "help", "Help"),
         Binding("q", "quit", "Quit"),
     ]

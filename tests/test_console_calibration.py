@@ -5,8 +5,10 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
+from textual.pilot import Pilot
 from textual.widgets import Static
 
 from console.app import ArmimicApp
@@ -32,7 +34,8 @@ def make_app(tmp_path: Path) -> tuple[ArmimicApp, SessionLive]:
     return ArmimicApp(Services(data_dir=tmp_path, live=live, clock=lambda: FIXED_T)), live
 
 
-async def wait_for(pilot, condition: Callable[[], bool], what: str, tries: int = 1200) -> None:  # type: ignore[no-untyped-def]
+async def wait_for(pilot: Pilot[None], condition: Callable[[], bool], what: str,
+                   tries: int = 1200) -> None:  # fmt: skip
     for _ in range(tries):
         if condition():
             return
@@ -61,7 +64,7 @@ async def test_mock_operator_touch_routine_is_saved_and_used_by_the_live_session
             await wait_for(pilot, lambda: screen.view is not None
                            and screen.view.stage in ("fitted", "failed"), "fit")  # fmt: skip
             view = screen.view
-            assert view is not None and view.stage == "fitted", view.message
+            assert view is not None and view.stage == "fitted", view and view.message
             assert view.result is not None and len(view.result.residuals_mm) == 5
             assert len(view.touches) == 5 and not view.refused
             assert "Fit: residual" in text_of(screen, "#instruction")
@@ -77,7 +80,7 @@ async def test_mock_operator_touch_routine_is_saved_and_used_by_the_live_session
             assert status.calibration.residual_mm == pytest.approx(cal.residual_mm)
             assert status.environment_off is None  # the depth collision check is on
             live.tick()  # the fresh session steps on
-            await wait_for(pilot, lambda: "live: calibration: touch" in text_of(screen, "#stored"),
+            await wait_for(pilot, lambda: "live session: touch" in text_of(screen, "#stored"),
                            "stored calibration shown")  # fmt: skip
     finally:
         live.close()
@@ -121,18 +124,18 @@ def test_the_diagram_marks_done_and_next_rings() -> None:
     points = touch_points(DEFAULT_BOARD)
     art = board_diagram(points, done=1, next_index=1)
     lines = art.plain.splitlines()
-    assert len(lines) == 11 and all(len(line) == 19 for line in lines)
+    assert len(lines) == 9 and all(len(line) == 19 for line in lines)
     assert lines[1].strip("│ ░").startswith("1") and lines[1].rstrip("│ ").endswith("2")
     assert "3" in lines[-2] and "4" in lines[-2]  # the bottom rings
     styles = {art.plain[s.start:s.end]: str(s.style) for s in art.spans if s.end - s.start == 1}
     assert styles["1"] == "bold green" and styles["2"] == "bold black on yellow"
 
 
-def test_calibration_snapshot_mid_routine(tmp_path: Path, snap_compare) -> None:  # type: ignore[no-untyped-def]
+def test_calibration_snapshot_mid_routine(tmp_path: Path, snap_compare: Any) -> None:
     """Two rings touched by the mock operator on the stepped world, the third next."""
     app, live = make_app(tmp_path)
 
-    async def mid_routine(pilot) -> None:  # type: ignore[no-untyped-def]
+    async def mid_routine(pilot: Pilot[None]) -> None:
         await wait_for(pilot, lambda: live.session is not None, "live session")
         await pilot.press("5")
         await pilot.pause()

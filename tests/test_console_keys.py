@@ -12,6 +12,7 @@ from textual.widgets import DataTable, Footer
 from textual.widgets._footer import FooterKey, FooterLabel
 
 from console.app import ArmimicApp
+from console.screens.calibration import CalibrationScreen
 from console.screens.deploy import DeployScreen
 from console.screens.episodes import EpisodesScreen
 from console.screens.help import HelpScreen
@@ -23,6 +24,7 @@ pytestmark = pytest.mark.tui
 
 SCREENS: dict[str, type[Screen[None]]] = {
     "1": LiveScreen, "2": EpisodesScreen, "3": TrainingScreen, "4": DeployScreen,
+    "5": CalibrationScreen,
 }  # fmt: skip
 
 

@@ -39,8 +39,8 @@ from core.rigid_fit import CalibrationError
 from sessions import calibrations
 
 #: The drawing of the sheet: columns x rows inside its frame (a cell is about twice as tall as
-#: it is wide, so the A4-portrait sheet is drawn 17 x 9).
-DIAGRAM_COLS, DIAGRAM_ROWS = 17, 9
+#: it is wide: the 200 x 260 mm sheet is drawn 17 x 7 to fit 80 x 24 with the rest).
+DIAGRAM_COLS, DIAGRAM_ROWS = 17, 7
 #: How often the stored calibrations and the live source are read again [s].
 REFRESH_S = 1.0
 
@@ -145,12 +145,12 @@ def stored_text(rows: Sequence[StoredRow], source: LiveSource | None) -> Text:
         for problem in row.problems:
             out.append(f"  {problem}\n", style="bold red")
     if source is None:
-        out.append("live: no live session", style="yellow")
+        out.append("live session: none (review mode)", style="yellow")
         return out
     style = "green" if source.source in ("stored", "board", "config") else "yellow"
     if source.source is None or source.drift is not None:
         style = "bold red"
-    out.append(f"live: {source.text}", style=style)
+    out.append(f"live session: {source.text.removeprefix('calibration: ')}", style=style)
     return out
 
 

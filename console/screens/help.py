@@ -34,10 +34,14 @@ TEXTUAL_DEFAULTS = frozenset(
 def key_help(screen: Screen[object]) -> list[KeyHelp]:
     """The bindings of ``screen``, then of the app, then textual's defaults, shown in the footer
     or not, one entry per action (keys sharing an action are listed together, the console's key
-    first); the focused widget's own keys are left out."""
+    first); the focused widget's own keys are left out. Keys a screen offers only at some
+    stage (its ``check_action`` hides them now, e.g. Calibration's Save) are listed too."""
     app = screen.app
     mine = [(b, node) for node, b, _enabled, _tip in screen.active_bindings.values()
             if node in (screen, app) and not b.system]  # fmt: skip
+    listed = {b.action for b, _node in mine}
+    mine += [(b, screen) for b in Binding.make_bindings(type(screen).BINDINGS)
+             if b.action not in listed and not b.system]  # fmt: skip
     mine.sort(key=lambda bn: ((bn[0].key, bn[0].action) in TEXTUAL_DEFAULTS, bn[1] is app))
     by_action: dict[str, tuple[list[str], str]] = {}
     for binding, _node in mine:
