@@ -102,10 +102,12 @@ def test_bad_option_values_are_one_json_error(path, parser, capsys) -> None:
         assert bad in str(payload["error"]), argv
 
 
-@pytest.mark.parametrize(("path", "parser"), COMMANDS, ids=IDS)
+DATA_COMMANDS = [(p, c) for p, c in COMMANDS if c.get_default("data_use") not in (None, "none")]
+
+
+@pytest.mark.parametrize(("path", "parser"), DATA_COMMANDS,
+                         ids=[" ".join(p) for p, _ in DATA_COMMANDS])  # fmt: skip
 def test_a_file_as_data_dir_is_one_json_error(path, parser, tmp_path, capsys) -> None:
-    if parser.get_default("data_use") in (None, "none"):
-        pytest.skip(f"armimic {' '.join(path)} does not use the data folder")
     not_a_folder = tmp_path / "file"
     not_a_folder.write_text("")
     argv = [*path, *filled(parser), "--data-dir", str(not_a_folder), "--json"]
