@@ -21,6 +21,7 @@ import numpy as np
 
 from hal.errors import DeviceAlreadyConnectedError, DeviceNotConnectedError, DeviceTimeoutError
 from hal.types import (
+    CameraFrame,
     EgocentricImage,
     Feedback,
     FloatArray,
@@ -180,10 +181,19 @@ class SimWorld(Protocol):
         """The world's settings and seed, stored with each episode recorded in it."""
 
 
-class RgbdCamera(Device):
-    """A stationary RGB-D camera (external view)."""
+class Camera(Device):
+    """A camera of the session, known by its name in ``[hal.cameras.<name>]``: colour frames, with
+    depth where the camera has it (``RgbdCamera``)."""
 
     name = "camera"
+
+    @abc.abstractmethod
+    def read_latest(self, max_age_s: float = 0.2) -> CameraFrame:
+        """Newest frame no older than ``max_age_s`` [s], waiting up to that long for one."""
+
+
+class RgbdCamera(Camera):
+    """A stationary RGB-D camera (external view): colour and depth aligned."""
 
     @abc.abstractmethod
     def read_latest(self, max_age_s: float = 0.2) -> RgbdFrame: ...

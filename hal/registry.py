@@ -24,7 +24,7 @@ import dataclasses
 from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING, Generic, Protocol, TypeVar
 
-from hal.base import HeadsetLink, RgbdCamera, RobotArm
+from hal.base import Camera, HeadsetLink, RobotArm
 from hal.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -48,8 +48,19 @@ class DeviceConfig(Protocol[D_co]):
         ...
 
 
+class CameraConfig(Protocol):
+    """A camera backend's config: its registered ``type`` and how to build the camera."""
+
+    @property
+    def type(self) -> str: ...
+
+    def build(self, world: MockWorld | None, headset: HeadsetLink | None = None) -> Camera:
+        """The camera, not connected. world: the shared mock world (mock cameras render it);
+        headset: the session's headset link (a ``headset`` camera reads its image stream)."""
+        ...
+
+
 HeadsetConfig = DeviceConfig[HeadsetLink]
-CameraConfig = DeviceConfig[RgbdCamera]
 RobotConfig = DeviceConfig[RobotArm]
 
 C = TypeVar("C", HeadsetConfig, CameraConfig, RobotConfig)

@@ -104,6 +104,22 @@ class CameraIntrinsics:
 
 
 @dataclass(frozen=True, slots=True)
+class ColorFrame:
+    """Colour only (HxWx3 uint8 RGB) from a camera without depth (a UVC webcam, the headset's
+    passthrough stream). intrinsics [px]: the camera's pinhole model where it is known (configured
+    or reported), else None. t_ns: console monotonic time the frame arrived (a camera that gives
+    no exposure time is stamped on arrival). T_world_cam: where a camera that moves (the headset)
+    was at exposure, optical frame in the headset's track frame [m]; None for a fixed camera."""
+
+    color: NDArray[np.uint8]
+    intrinsics: CameraIntrinsics | None
+    t_ns: int
+    serial: str
+    frame_number: int = 0
+    T_world_cam: FloatArray | None = None
+
+
+@dataclass(frozen=True, slots=True)
 class RgbdFrame:
     """Colour (HxWx3 uint8 RGB) and depth (HxW uint16, metres = value * depth_scale), aligned.
 
@@ -117,6 +133,10 @@ class RgbdFrame:
     t_ns: int
     serial: str
     frame_number: int = 0
+
+
+#: What any camera gives: colour, with depth where the camera has it.
+CameraFrame = ColorFrame | RgbdFrame
 
 
 class RobotMode(enum.StrEnum):

@@ -83,7 +83,7 @@ def test_shared_world_and_types(devices):
 
 def test_each_kind_lists_its_registered_types():
     assert backend_types("headset") == ["mock", "quest"]
-    assert backend_types("camera") == ["mock", "realsense"]
+    assert backend_types("camera") == ["headset", "mock", "realsense", "uvc"]
     assert backend_types("robot") == ["mock", "ur"]
     with pytest.raises(ConfigError, match=r"unknown device kind 'lidar'.*headset, camera, robot"):
         config_from_dict("lidar", {})
@@ -104,7 +104,7 @@ def test_a_registered_config_is_parsed_and_built_by_its_type():
         type: str = "loopback-test"
         fps: float = 5.0
 
-        def build(self, world: object) -> MockCamera:
+        def build(self, world: object, headset: object = None) -> MockCamera:
             return MockCamera(MockCameraConfig(fps=self.fps))
 
     CAMERAS.register("loopback-test")(LoopbackCameraConfig)

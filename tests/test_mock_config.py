@@ -32,7 +32,7 @@ def test_unknown_world_field_names_valid_ones():
 def test_toml_unknown_backend_type(tmp_path):
     p = tmp_path / "hal.toml"
     p.write_text('[hal.camera]\ntype = "kinect"\n')
-    with pytest.raises(ConfigError, match=r"type.*valid choices: mock, realsense"):
+    with pytest.raises(ConfigError, match=r"type.*valid choices: headset, mock, realsense, uvc"):
         load_hal_config(p)
 
 

@@ -1,15 +1,18 @@
-"""MockCamera: the RgbdCamera of the mock world (its external RealSense-like view)."""
+"""MockCamera: an RgbdCamera of the mock world: its external RealSense-like view, or a camera fixed
+near the operator's typical head viewpoint (``mount = "head_fixed"``)."""
 
 from __future__ import annotations
 
 import dataclasses
 import time
 
+import numpy as np
+
 from hal.base import RgbdCamera
 from hal.errors import DeviceTimeoutError
 from hal.mock.config import MockCameraConfig
 from hal.mock.world import MockWorld
-from hal.types import RgbdFrame
+from hal.types import FloatArray, RgbdFrame
 
 
 class MockCamera(RgbdCamera):
@@ -25,6 +28,19 @@ class MockCamera(RgbdCamera):
         self._last: RgbdFrame | None = None
         self._generation = 0
 
+    @property
+    def T_world_cam(self) -> FloatArray:
+        """Where the camera truly is (optical frame in world [m]): what a calibration of it
+        measures; the simulation's truth, for tests and the mock world's own deployment."""
+        if self.config.mount == "head_fixed":
+            return self.world.T_world_head_cam
+        return np.array(self.world.T_world_cam, dtype=np.float64)
+
+    def _render(self) -> RgbdFrame:
+        if self.config.mount == "head_fixed":
+            return self.world.render_fixed(self.world.T_world_head_cam, self.config.serial)
+        return dataclasses.replace(self.world.render_external(), serial=self.config.serial)
+
     def _connect(self) -> None:
         self._last = None
 
@@ -38,8 +54,7 @@ class MockCamera(RgbdCamera):
         if self._generation != self.world.generation:
             last, self._generation = None, self.world.generation
         if last is None or (self.world.t_ns - last.t_ns) * 1e-9 >= period_s:
-            frame = self.world.render_external()
-            last = self._last = dataclasses.replace(frame, serial=self.config.serial)
+            last = self._last = self._render()
         age_s = (self.world.t_ns - last.t_ns) * 1e-9
         if age_s > max_age_s:
             if self.world.running:

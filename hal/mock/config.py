@@ -10,6 +10,7 @@ from hal.errors import ConfigError
 from hal.registry import CAMERAS, HEADSETS, ROBOTS
 
 if TYPE_CHECKING:
+    from hal.base import HeadsetLink
     from hal.mock.camera import MockCamera
     from hal.mock.headset import MockHeadset
     from hal.mock.robot import MockRobot
@@ -48,20 +49,29 @@ class MockHeadsetConfig:
         return MockHeadset(self, world)
 
 
+#: Where a mock camera stands: the world's external RealSense, or fixed near the operator's
+#: typical head viewpoint (deployment's egocentric camera, as the paper mounts a D455 there).
+MOUNTS = ("external", "head_fixed")
+
+
 @CAMERAS.register("mock")
 @dataclass(frozen=True)
 class MockCameraConfig:
-    """Mock RealSense: the external view of the shared MockWorld at ``fps`` [Hz]."""
+    """Mock RealSense: a view of the shared MockWorld at ``fps`` [Hz] from ``mount`` (MOUNTS)."""
 
     type: str = "mock"
     fps: float = 30.0
     serial: str = "mock-d435"
+    mount: str = "external"
 
     def __post_init__(self) -> None:
         _positive("[hal.camera]", "fps", self.fps)
+        if self.mount not in MOUNTS:
+            raise ConfigError(f"mount: unknown mock camera mount {self.mount!r}; valid choices: "
+                              f"{', '.join(MOUNTS)}")  # fmt: skip
 
-    def build(self, world: MockWorld | None) -> MockCamera:
-        """The mock camera over ``world`` (None: a world of its own)."""
+    def build(self, world: MockWorld | None, headset: HeadsetLink | None = None) -> MockCamera:
+        """The mock camera over ``world`` (None: a world of its own); headset is not used."""
         from hal.mock.camera import MockCamera
 
         return MockCamera(self, world)

@@ -25,13 +25,13 @@ from hal.base import RevealedPoses
 from hal.jpeg import encode_jpeg
 from hal.mock import render_scene
 from hal.mock.calibration import (
-    GRIPPER_MARKER,
-    T_TOOL0_MARKER,
+    GRIPPER_PLATE,
+    T_TOOL0_PLATE,
     FreedriveGuide,
     MockTruth,
     board_pose,
 )
-from hal.mock.geometry import inv
+from hal.mock.geometry import inv, look_at
 from hal.mock.hand import HandNoise, hand_joints_world
 from hal.mock.objects import (
     Holder,
@@ -40,7 +40,7 @@ from hal.mock.objects import (
     grasp_width,
     pinch_in_grasp_region,
 )
-from hal.mock.operator import TaskOperator
+from hal.mock.operator import BODY_XY, HEAD_Z, TaskOperator
 from hal.mock.physics import release, step_fall
 from hal.mock.robot_sim import RobotSim
 from hal.mock.scene import (
@@ -65,6 +65,10 @@ from hal.types import EgocentricImage, FloatArray, HeadsetSample, RgbdFrame
 __all__ = ["MockWorld", "WorldConfig"]
 
 SUBSTEP_S = 0.004
+#: The head-fixed camera (``T_world_head_cam``): at the operator's eye over the body, looking
+#: at the middle of the table, optical frame in world [m].
+HEAD_FIXED_T_WORLD_CAM = look_at((BODY_XY[0] + 0.05, BODY_XY[1], HEAD_Z), (0.05, 0.0, 0.0))
+HEAD_FIXED_T_WORLD_CAM.setflags(write=False)
 #: Grasp thresholds [m]: the fingers hold an object once they are within this of its width, and
 #: let go once they open this much wider than it.
 GRASP_MARGIN = 0.006
@@ -104,9 +108,11 @@ class MockWorld:
             self._hand_noise = HandNoise(cfg.hand_noise_mm, np.random.default_rng([self.seed, 3]))
             self.robot_sim = RobotSim(self.T_world_base)
             self.freedrive = FreedriveGuide(self.T_world_base)
-            self.operator = TaskOperator(cfg.task, self, rng, cfg.p_too_fast, cfg.p_too_low)
+            self.operator = TaskOperator(cfg.task, self, rng, cfg.p_too_fast, cfg.p_too_low,
+                                         watch_robot=self.robot_tcp if cfg.mode == "teleop"
+                                         else None)  # fmt: skip
             self.show_robot = cfg.robot_visible
-            self.show_operator = cfg.mode == "human"
+            self.show_operator = cfg.mode in ("human", "teleop")
             self._t0_ns = time.monotonic_ns() if cfg.realtime else 1_000_000_000
             self._t_s = 0.0
             self._prev_pinch = self.operator.T_world_pinch[:3, 3].copy()
@@ -144,12 +150,12 @@ class MockWorld:
         return self.config.realtime
 
     def truth(self) -> MockTruth:
-        """The true set-up (base, camera, board, marker mount) for the calibrate CLI's error
+        """The true set-up (base, camera, board, gripper plate mount) for the calibrate CLI's error
         report and tests only: a session must use ``revealed`` or stored calibrations."""
         with self._lock:
             return MockTruth(self.T_world_base.copy(), self.T_world_cam.copy(),
-                             self.T_world_board.copy(), T_TOOL0_MARKER.copy(), DEFAULT_BOARD,
-                             GRIPPER_MARKER)  # fmt: skip
+                             self.T_world_board.copy(), T_TOOL0_PLATE.copy(), DEFAULT_BOARD,
+                             GRIPPER_PLATE)  # fmt: skip
 
     @property
     def revealed(self) -> RevealedPoses | None:
@@ -230,6 +236,11 @@ class MockWorld:
         """Pose of object ``name`` in world (bottom-centre frame), 4x4 copy."""
         return self._object(name).T_world.copy()
 
+    def robot_tcp(self) -> FloatArray:
+        """The robot's TCP in world (4x4 copy [m]): what a teleoperator watches."""
+        with self._lock:
+            return np.array(self.robot_sim.T_world_tcp, dtype=np.float64)
+
     def hand_grip(self, name: str) -> FloatArray | None:
         obj = self._object(name)
         if obj.holder is Holder.HAND and obj.T_holder_obj is not None:
@@ -255,11 +266,11 @@ class MockWorld:
         p = op.T_world_pinch[:3, 3]
         v = (p - self._prev_pinch) / h
         self._prev_pinch = p.copy()
-        if self.show_operator:
+        if self.config.mode == "human":  # a teleoperator's hand holds nothing: the robot does
             self._grasp_logic(Holder.HAND, op.T_world_pinch, op.aperture, v)
 
     def _update_gripper_grasp(self, h: float) -> None:
-        if self.config.mode != "robot":
+        if self.config.mode == "human":
             return
         rs = self.robot_sim
         T = rs.T_world_tcp
@@ -328,7 +339,19 @@ class MockWorld:
             return self._sample
 
     def render_external(self) -> RgbdFrame:
-        """Colour + depth of the stationary external RGB-D camera (RealSense D435-like).
+        """Colour + depth of the stationary external RGB-D camera (RealSense D435-like)."""
+        return self.render_fixed(self.T_world_cam, "mock-d435")
+
+    @property
+    def T_world_head_cam(self) -> FloatArray:
+        """A camera fixed near the operator's typical head viewpoint (over the body, at eye
+        height, looking at the table centre), optical frame in world [m]: where deployment
+        mounts its egocentric camera, as the paper does."""
+        return HEAD_FIXED_T_WORLD_CAM.copy()
+
+    def render_fixed(self, T_world_cam: FloatArray, serial: str) -> RgbdFrame:
+        """Colour + depth of a stationary RGB-D camera (D435-like intrinsics) at ``T_world_cam``
+        (optical frame in world [m]).
 
         Only the scene snapshot is taken under the world's lock; the ray casting runs outside
         it, so ``step`` and the headset stream go on while a frame renders."""
@@ -338,17 +361,17 @@ class MockWorld:
             rng = self._render_rng() if self.config.depth_noise else None
             t_ns, n = self.t_ns, self._frame_number
         cam = external_camera(self.config.width, self.config.height)
-        color, depth = render_scene.render(scene, cam, self.T_world_cam, post=color_effects(rng))
+        color, depth = render_scene.render(scene, cam, T_world_cam, post=color_effects(rng))
         depth_u16 = realsense_depth(depth, rng)
-        return RgbdFrame(color, depth_u16, DEPTH_SCALE, cam.intrinsics, t_ns, "mock-d435", n)
+        return RgbdFrame(color, depth_u16, DEPTH_SCALE, cam.intrinsics, t_ns, serial, n)
 
     def render_egocentric(self, quality: int = 80) -> EgocentricImage:
         """The headset's passthrough view from the head pose, as a JPEG, rendered natively at
         ``config.width`` x ``config.height``, with its intrinsics and the camera's pose in the
         head frame (``EGO_T_HEAD_CAM``); like ``render_external`` it renders unlocked."""
         with self._lock:
-            # passthrough never sees the virtual robot, only a real one (robot mode)
-            scene = render_scene.snapshot(self, with_robot=self.config.mode == "robot")
+            # passthrough never sees the virtual robot, only a real one (robot, teleop mode)
+            scene = render_scene.snapshot(self, with_robot=self.config.mode != "human")
             T_head = self.operator.T_world_head
             self._image_seq += 1
             t_ns, seq = self.t_ns, self._image_seq

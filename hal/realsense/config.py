@@ -1,4 +1,5 @@
-"""Configuration of the RealSense backend (``[hal.camera] type = "realsense"``)."""
+"""Configuration of the RealSense backend (``[hal.camera]`` or ``[hal.cameras.<name>]``,
+``type = "realsense"``)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from hal.errors import ConfigError
 from hal.registry import CAMERAS
 
 if TYPE_CHECKING:
+    from hal.base import HeadsetLink
     from hal.mock.world import MockWorld
     from hal.realsense.camera import RealSenseCamera
 
@@ -76,8 +78,9 @@ class RealSenseConfig:
         if not self.frame_timeout_s > 0:
             raise ConfigError(f"frame_timeout_s: must be > 0 s, got {self.frame_timeout_s!r}")
 
-    def build(self, world: MockWorld | None) -> RealSenseCamera:
-        """The camera (pyrealsense2 is imported when it connects); world is not used."""
+    def build(self, world: MockWorld | None, headset: HeadsetLink | None = None) -> RealSenseCamera:
+        """The camera (pyrealsense2 is imported when it connects); world and headset are not
+        used."""
         from hal.realsense.camera import RealSenseCamera
 
         return RealSenseCamera(self)
