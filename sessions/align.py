@@ -9,7 +9,8 @@ reported in ``gaps`` (the value is still filled with the nearest data, never inv
 Missed grid steps: the live loop's grid starts at the episode start and again at each resume, and a
 late sample fills the step it falls in (``sessions.live``); a step that got no sample is reported as
 a ``grid`` gap and splits ``segments`` as a pause does, so nothing bridges it.
-Frames: ``world`` (fixed at session start), ``base`` (robot base), ``cam_ext`` (external camera).
+Frames: ``world`` (fixed at session start), ``base`` (robot base), ``cam_ext`` (external camera),
+``cam_<name>`` (further cameras, ``AlignedEpisode.cameras``).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from typing import Any
 
 import cv2
 import numpy as np
+from mcap.reader import make_reader
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation, Slerp
 
@@ -76,6 +78,19 @@ class Gap:
     missed: int = 0
 
 
+@dataclass(frozen=True)
+class CameraStream:
+    """A further camera's images on the grid: color (N, H, W, 3) uint8 RGB; depth (N, H, W)
+    uint16 (metres = value * depth_scale) or None; intrinsics [px] or None when the camera gave
+    none; T_world_cam: its optical frame in world (4x4 [m]) or None when unknown."""
+
+    color: NDArray[np.uint8]
+    depth: NDArray[np.uint16] | None
+    intrinsics: CameraIntrinsics | None
+    depth_scale: float | None
+    T_world_cam: FloatArray | None
+
+
 @dataclass
 class AlignedEpisode:
     """An episode on its recording grid (N steps). Arrays are NaN (float) where a stream is absent
@@ -109,6 +124,15 @@ class AlignedEpisode:
     pauses: list[tuple[float, float, str]]
     gaps: list[Gap] = field(default_factory=list)
     image_steps: NDArray[np.intp] | None = None
+    cameras: dict[str, CameraStream] = field(default_factory=dict)
+
+    @property
+    def views(self) -> list[str]:
+        """The image streams this episode holds, by view name: ``ext`` (the primary camera),
+        ``ego`` (the headset), then each further camera by its name."""
+        own = [v for v, img in (("ext", self.ext_color), ("ego", self.ego_color))
+               if img is not None]  # fmt: skip
+        return [*own, *self.cameras]
 
     @property
     def id(self) -> str:
@@ -270,14 +294,28 @@ def _depth_decoder(max_size: int | None) -> Any:
     return decode
 
 
+def camera_names(path: str | Path) -> list[str]:
+    """The further cameras an episode file records (``/cam/<name>/color`` channels), sorted."""
+    try:
+        with open(path, "rb") as f:
+            summary = make_reader(f).get_summary()
+    except Exception as exc:  # mcap raises its own errors on a damaged summary
+        raise AlignmentError(f"{path}: cannot read the file's channel list: {exc}") from exc
+    channels = [] if summary is None else summary.channels.values()
+    parts = (schema.cam_topic_parts(c.topic) for c in channels)
+    return sorted({p[0] for p in parts if p is not None and p[1] == "color"})
+
+
 def read_aligned(path: str | Path, config: AlignConfig | None = None) -> AlignedEpisode:
     """Read an episode file onto its recording grid (see the module docstring)."""
     cfg = config or AlignConfig()
     path = Path(path)
     header = read_header(path)
     topics = set(schema.JSON_TOPICS) | set(schema.POSE_TOPICS)
+    names = camera_names(path) if cfg.images else []
     if cfg.images:  # the foxglove views (scenes, cloud, log) are for viewers: not decoded here
         topics |= {schema.EXT_COLOR, schema.EGO_COLOR, schema.EXT_DEPTH}
+        topics |= {schema.cam_topic(n, s) for n in names for s in schema.CAM_STREAMS}
     streams: dict[str, _Stream] = {}
     grid_t: list[int] = []
     states: list[str] = []
@@ -328,6 +366,23 @@ def read_aligned(path: str | Path, config: AlignConfig | None = None) -> Aligned
             cache[int(i)] = decode(vals[int(i)])
         return np.stack([cache[int(i)] for i in pick])
 
+    def camera_stream(name: str) -> CameraStream | None:
+        color = image_stream(schema.cam_topic(name, "color"), f"{name}_color",
+                             _JpegDecoder(cfg.max_size))  # fmt: skip
+        if color is None:
+            return None
+        depth = image_stream(schema.cam_topic(name, "depth"), f"{name}_depth",
+                             _depth_decoder(cfg.max_size))  # fmt: skip
+        first = {st: streams[schema.cam_topic(name, st)].sorted()[1][0]
+                 for st in ("calibration", "pose", "info")
+                 if schema.cam_topic(name, st) in streams}  # fmt: skip
+        k = None if "calibration" not in first else _intrinsics(first["calibration"])
+        pose = None if "pose" not in first else schema.frame_transform_pose(first["pose"])
+        info = first.get("info", {})
+        scale = info.get("depth_scale")
+        return CameraStream(color, depth, k, None if scale is None else float(scale), pose)
+
+    cameras = {n: c for n in names if (c := camera_stream(n)) is not None}
     q = linear_stream(schema.JOINT_STATE, "joints", lambda d: d["position"], (6,))
     hand = linear_stream(schema.HAND_JOINTS, "hand",
                          lambda d: [[np.nan if v is None else v for v in row]
@@ -364,4 +419,12 @@ def read_aligned(path: str | Path, config: AlignConfig | None = None) -> Aligned
         ego_color=image_stream(schema.EGO_COLOR, "ego_color", _JpegDecoder(cfg.max_size)),
         depth=image_stream(schema.EXT_DEPTH, "depth", _depth_decoder(cfg.max_size)),
         segments=list(itertools.pairwise(bounds)), pauses=pauses, gaps=gaps, image_steps=steps,
+        cameras=cameras,
     )  # fmt: skip
+
+
+def _intrinsics(msg: Any) -> CameraIntrinsics:
+    """The pinhole model of a foxglove CameraCalibration message."""
+    K = list(msg.K)
+    return CameraIntrinsics(int(msg.width), int(msg.height), float(K[0]), float(K[4]),
+                            float(K[2]), float(K[5]), tuple(float(d) for d in msg.D))  # fmt: skip

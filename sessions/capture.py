@@ -9,9 +9,10 @@ hooks (``learning.deploy`` records a policy rollout with ``EpisodeCapture.open(.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import IO, Any
 
+from hal.types import FloatArray
 from sessions.episode import Calibration, EpisodeMeta, new_episode_id
 from sessions.errors import DiskFullError
 from sessions.recorder import EventCallback, Recorder, RecorderConfig, RecordSample
@@ -45,9 +46,10 @@ class EpisodeCapture:
         opener: Callable[[Any], IO[bytes]] | None = None,
         no_environment: bool = False,
         camera_calibration: dict[str, Any] | None = None,
+        camera_poses: Mapping[str, FloatArray] | None = None,
     ) -> EpisodeCapture:
         """Begin an episode. t0_ns: session monotonic time [ns] of its start; no_environment
-        and camera_calibration: see ``EpisodeMeta``."""
+        and camera_calibration: see ``EpisodeMeta``; camera_poses: see ``Recorder``."""
         wall = time.time_ns()
         meta = EpisodeMeta(
             id=new_episode_id(task, wall), task=task, modality=modality, operator=operator,
@@ -58,7 +60,8 @@ class EpisodeCapture:
         )  # fmt: skip
         path = store.begin(meta, calibration)
         try:
-            recorder = Recorder(path, meta, calibration, config, on_event=on_event, opener=opener)
+            recorder = Recorder(path, meta, calibration, config, on_event=on_event, opener=opener,
+                                camera_poses=camera_poses)  # fmt: skip
         except BaseException:
             store.finish_failed_start(meta.id)
             raise

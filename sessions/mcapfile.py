@@ -89,15 +89,15 @@ class EpisodeWriter:
         cid = self._channels.get(topic)
         if cid is not None:
             return cid
-        if topic in schema.PROTOBUF_TOPICS:
-            cls = schema.PROTOBUF_TOPICS[topic]
+        cls, js_schema = schema.protobuf_class(topic), schema.json_schema(topic)
+        if cls is not None:
             name = cls.DESCRIPTOR.full_name
             if name not in self._schemas:
                 data = build_file_descriptor_set(cls).SerializeToString()
                 self._schemas[name] = self._writer.register_schema(name, "protobuf", data)
             cid = self._writer.register_channel(topic, "protobuf", self._schemas[name])
-        elif topic in schema.JSON_TOPICS:
-            name, js = schema.JSON_TOPICS[topic]
+        elif js_schema is not None:
+            name, js = js_schema
             if name not in self._schemas:
                 self._schemas[name] = self._writer.register_schema(
                     name, "jsonschema", json.dumps(js).encode()

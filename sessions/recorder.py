@@ -27,7 +27,7 @@ import contextlib
 import json
 import os
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -35,7 +35,7 @@ from typing import IO, Any
 import numpy as np
 
 from hal.jpeg import encode_jpeg
-from hal.types import EgocentricImage, FloatArray, RgbdFrame
+from hal.types import CameraFrame, EgocentricImage, FloatArray, RgbdFrame
 from sessions import scene, schema
 from sessions.episode import Calibration, EpisodeMeta, Summary, SummaryBuilder, achieved_rate_hz
 from sessions.errors import DiskFullError, RecordingError, is_disk_full
@@ -81,7 +81,9 @@ class GripperSample:
 
 @dataclass(frozen=True)
 class RecordSample:
-    """One step of the recording grid at t_ns [ns]; poses keyed by ``schema.POSES`` names."""
+    """One step of the recording grid at t_ns [ns]; poses keyed by ``schema.POSES`` names.
+    ext: the primary camera's frame; cameras: the latest frame of each further camera by name
+    (recorded under ``schema.cam_topic``, with depth where the frame has it)."""
 
     t_ns: int
     state: str = "tracking"
@@ -92,6 +94,7 @@ class RecordSample:
     hand: HandJointsSample | None = None
     joints: JointSample | None = None
     gripper: GripperSample | None = None
+    cameras: Mapping[str, CameraFrame] = field(default_factory=dict)
 
 
 MIN_FREE_ENV = "ARMIMIC_MIN_FREE_MB"
@@ -161,6 +164,8 @@ class Recorder:
     """Records one episode into ``path``. Thread-safe; ``submit`` never blocks.
 
     on_event(kind, data) is called (from the writer thread) on ``recorder_error`` and ``drops``.
+    camera_poses: the further cameras' optical frames in world (4x4 [m]) where they are known,
+    written once at the start as ``/cam/<name>/pose``.
     """
 
     def __init__(
@@ -171,6 +176,7 @@ class Recorder:
         config: RecorderConfig | None = None,
         on_event: EventCallback | None = None,
         opener: Callable[[Path], IO[bytes]] | None = None,
+        camera_poses: Mapping[str, FloatArray] | None = None,
     ) -> None:
         self.path = Path(path)
         self.meta = meta
@@ -213,6 +219,11 @@ class Recorder:
         if calibration.intrinsics is not None:
             self.event(schema.EXT_CALIBRATION, meta.t0_ns, schema.camera_calibration(
                 self._unix(meta.t0_ns), "cam_ext", calibration.intrinsics))  # fmt: skip
+        for name, T in (camera_poses or {}).items():
+            _check_pose(f"camera_poses[{name!r}]", T)
+            self.event(schema.cam_topic(name, "pose"), meta.t0_ns, schema.frame_transform(
+                self._unix(meta.t0_ns), "world", schema.cam_frame_id(name), T))  # fmt: skip
+        self._cameras_seen: set[str] = set()
         self._thread = threading.Thread(target=self._run, name=f"recorder-{meta.id}", daemon=True)
         self._thread.start()
 
@@ -417,6 +428,9 @@ class Recorder:
             self._write(schema.EXT_DEPTH, s.ext.t_ns,
                         schema.depth_image(unix, "cam_ext", s.ext.depth), grid)
             self._write_cloud(s.ext, grid)
+        for name, frame in s.cameras.items():
+            if self._fresh(f"cam/{name}", frame.t_ns, streams):
+                self._write_camera(name, frame, grid)
         for name, topic, img in (("ego", schema.EGO_COLOR, s.ego),
                                  ("overlay", schema.EGO_OVERLAY, s.overlay)):  # fmt: skip
             if img is not None and self._fresh(name, img.t_ns, streams):
@@ -451,6 +465,29 @@ class Recorder:
                                           "streams": streams}, grid)  # fmt: skip
 
 
+    def _write_camera(self, name: str, frame: CameraFrame, grid: int) -> None:
+        """A further camera's colour (and depth); its intrinsics and info with its first frame."""
+        unix, fid = self._unix(frame.t_ns), schema.cam_frame_id(name)
+        depth = frame if isinstance(frame, RgbdFrame) else None
+        if name not in self._cameras_seen:
+            self._cameras_seen.add(name)
+            if frame.intrinsics is not None:
+                self._write(schema.cam_topic(name, "calibration"), frame.t_ns,
+                            schema.camera_calibration(unix, fid, frame.intrinsics), grid)
+            self._write(schema.cam_topic(name, "info"), frame.t_ns, {
+                "t_ns": frame.t_ns, "name": name, "serial": frame.serial,
+                "has_depth": depth is not None,
+                "depth_scale": None if depth is None else float(depth.depth_scale)}, grid)
+        try:
+            jpeg = encode_jpeg(frame.color, self.config.jpeg_quality)
+        except ValueError as exc:
+            raise RecordingError(f"camera {name!r}: {exc}") from exc
+        self._write(schema.cam_topic(name, "color"), frame.t_ns,
+                    schema.compressed_image(unix, fid, jpeg), grid)
+        if depth is not None:
+            self._write(schema.cam_topic(name, "depth"), frame.t_ns,
+                        schema.depth_image(unix, fid, depth.depth), grid)
+
     def _write_cloud(self, ext: RgbdFrame, grid: int) -> None:
         """A downsampled cloud of this depth frame, every ``cloud_period_s`` of stream time."""
         period = int(self.config.cloud_period_s * 1e9)
@@ -482,6 +519,17 @@ def validate_sample(s: RecordSample) -> None:
         if d.dtype != np.uint16 or d.shape != c.shape[:2]:
             raise ValueError(f"RecordSample.ext.depth: must be uint16 {c.shape[:2]}, got "
                              f"{d.dtype} {d.shape}")  # fmt: skip
+    for name, frame in s.cameras.items():
+        c = frame.color
+        if schema.cam_topic_parts(schema.cam_topic(name, "color")) != (name, "color"):
+            raise ValueError(f"RecordSample.cameras: {name!r} is not a usable camera name")
+        if c.dtype != np.uint8 or c.ndim != 3 or c.shape[2] != 3:
+            raise ValueError(f"RecordSample.cameras[{name!r}].color: must be HxWx3 uint8, got "
+                             f"{c.dtype} {c.shape}")  # fmt: skip
+        if isinstance(frame, RgbdFrame) and (frame.depth.dtype != np.uint16
+                                             or frame.depth.shape != c.shape[:2]):  # fmt: skip
+            raise ValueError(f"RecordSample.cameras[{name!r}].depth: must be uint16 "
+                             f"{c.shape[:2]}, got {frame.depth.dtype} {frame.depth.shape}")
     for name in ("ego", "overlay"):
         img = getattr(s, name)
         if img is not None and not bytes(img.jpeg[:2]) == b"\xff\xd8":

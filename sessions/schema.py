@@ -56,6 +56,33 @@ ROBOT_SCENE = "/robot/scene"
 HAND_SCENE = "/hand/scene"
 LOG = "/log"
 
+#: Further cameras (``[hal.cameras.<name>]``) record under ``/cam/<name>/<stream>``: colour
+#: (JPEG CompressedImage), depth (16-bit PNG, RGB-D cameras only), calibration (CameraCalibration:
+#: intrinsics), pose (FrameTransform world -> ``cam_<name>``, where the camera's pose is known)
+#: and info (``armimic.CameraInfo``: serial, depth scale); frame id ``cam_<name>``.
+CAM_PREFIX = "/cam/"
+CAM_STREAMS = ("color", "depth", "calibration", "pose", "info")
+
+
+def cam_topic(name: str, stream: str) -> str:
+    """The topic of a further camera's ``stream`` (one of CAM_STREAMS)."""
+    if stream not in CAM_STREAMS:
+        raise ValueError(f"camera stream {stream!r}; valid: {', '.join(CAM_STREAMS)}")
+    return f"{CAM_PREFIX}{name}/{stream}"
+
+
+def cam_topic_parts(topic: str) -> tuple[str, str] | None:
+    """(camera name, stream) of a ``/cam/<name>/<stream>`` topic, None for any other topic."""
+    if not topic.startswith(CAM_PREFIX):
+        return None
+    name, _, stream = topic[len(CAM_PREFIX):].rpartition("/")
+    return (name, stream) if name and stream in CAM_STREAMS else None
+
+
+def cam_frame_id(name: str) -> str:
+    return f"cam_{name}"
+
+
 #: Pose topics: name -> (topic, parent frame, child frame).
 POSES: dict[str, tuple[str, str, str]] = {
     "head": ("/tf/head", "world", "head"),
@@ -87,6 +114,26 @@ PROTOBUF_TOPICS: dict[str, Any] = {
     LOG: Log,
     **{topic: FrameTransform for topic, _p, _c in POSES.values()},
 }
+
+
+_CAM_PROTOBUF: dict[str, Any] = {"color": CompressedImage, "depth": CompressedImage,
+                                 "calibration": CameraCalibration, "pose": FrameTransform}
+
+
+def protobuf_class(topic: str) -> Any | None:
+    """The foxglove protobuf class of ``topic`` (camera topics included), None if not one."""
+    if topic in PROTOBUF_TOPICS:
+        return PROTOBUF_TOPICS[topic]
+    parts = cam_topic_parts(topic)
+    return None if parts is None else _CAM_PROTOBUF.get(parts[1])
+
+
+def json_schema(topic: str) -> tuple[str, dict[str, Any]] | None:
+    """(schema name, JSON schema) of a JSON ``topic`` (camera info included), None if not one."""
+    if topic in JSON_TOPICS:
+        return JSON_TOPICS[topic]
+    parts = cam_topic_parts(topic)
+    return CAMERA_INFO if parts is not None and parts[1] == "info" else None
 
 
 def _obj(name: str, props: dict[str, Any], required: list[str]) -> dict[str, Any]:
@@ -131,6 +178,11 @@ JSON_TOPICS: dict[str, tuple[str, dict[str, Any]]] = {
         "t_ns": _INT, "kind": _STR, "data": {"type": "object"},
     }, ["t_ns", "kind"])),
 }  # fmt: skip
+
+CAMERA_INFO: tuple[str, dict[str, Any]] = ("armimic.CameraInfo", _obj("armimic.CameraInfo", {
+    "t_ns": _INT, "name": _STR, "serial": _STR, "has_depth": {"type": "boolean"},
+    "depth_scale": {"type": ["number", "null"], "description": "metres per depth unit"},
+}, ["t_ns", "name", "has_depth"]))  # fmt: skip
 
 
 def stamp(t_ns: int) -> Timestamp:
