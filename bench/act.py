@@ -1,7 +1,7 @@
 """Benchmark ACT: training step time and chunk inference latency with each speed lever, and memory.
 
     armimic bench act --preset cpu|paper [--batch B --height H --width W] [--iters N]
-                      [--device auto|cpu|cuda] [--compile] [--json]
+                      [--device auto|cpu|cuda] [--compile] [--only ROWS] [--json]
 
 Two camera views, chunk 100 (the deployment chunk), random inputs, one model. A training step is
 forward, backward and an AdamW step; inference is one chunk for a batch of 1 with z = 0. Rows
@@ -76,6 +76,12 @@ def run(args: argparse.Namespace) -> dict[str, object]:
     if device.type == "cuda":
         torch.cuda.reset_peak_memory_stats()
     speeds = rows(device, args.compile)
+    if args.only:
+        names = ["reference", *(n for n in args.only.split(",") if n != "reference")]
+        unknown = sorted(set(names) - set(speeds))
+        if unknown:
+            raise ValueError(f"--only: unknown row(s) {unknown}; rows: {', '.join(speeds)}")
+        speeds = {n: speeds[n] for n in names}
 
     def train_step(speed: Speed) -> None:
         with autocast(speed, device):
@@ -88,7 +94,7 @@ def run(args: argparse.Namespace) -> dict[str, object]:
         with torch.no_grad(), autocast(speed, device):
             model(images[:1], state[:1])
 
-    def one_round(name: str, speed: Speed) -> tuple[float, float]:
+    def one_round(speed: Speed) -> tuple[float, float]:
         """(train step, inference) [ms] with ``speed``; switching the levers is not timed."""
         model.set_speed(speed)
         model.train()
@@ -97,11 +103,11 @@ def run(args: argparse.Namespace) -> dict[str, object]:
         return step, _timed(lambda: infer(speed), device)
 
     # warm-up (and compilation) of every row
-    first = {name: one_round(name, speed) for name, speed in speeds.items()}
+    first = {name: one_round(speed) for name, speed in speeds.items()}
     times: dict[str, tuple[list[float], list[float]]] = {n: ([], []) for n in speeds}
     for _ in range(args.iters):
         for name, speed in speeds.items():
-            step, chunk = one_round(name, speed)
+            step, chunk = one_round(speed)
             times[name][0].append(step)
             times[name][1].append(chunk)
 
@@ -167,6 +173,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--device", default="auto", help="auto | cuda | mps | cpu")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument("--compile", action="store_true", help="also time torch.compile (slow start)")
+    p.add_argument(
+        "--only",
+        default=None,
+        help="rows to time besides reference, comma-separated (default: all)",
+    )
     p.add_argument("--json", action="store_true", help="print only the JSON line")
     args = p.parse_args(argv)
     problem = check_device(args.device)

@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from console.cli import add_common, emit, fail
+from console.cli import add_common, emit, fail, positive_int
 from console.cli_common import resolve
 from sessions.errors import SessionsError
 from sessions.paths import data_dir, datasets_dir
@@ -52,13 +52,15 @@ def run(args: argparse.Namespace) -> int:
             Path(args.preview) if args.preview else None,
             on_episode=tick,
             pose_frame=args.pose_frame,
+            workers=args.workers,
         )
     emit(
         args,
         summary,
         f"dataset {summary['dataset']}: {summary['episodes']} episodes, "
         f"{summary['steps']} steps at {summary['rate_hz']} Hz, poses in the "
-        f"{summary['pose_frame']} frame",
+        f"{summary['pose_frame']} frame; {summary['episodes_per_s']:.2f} episodes/s with "
+        f"{summary['workers']} worker(s)",
     )
     return 0
 
@@ -79,6 +81,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="camera",
         help="frame of the TCP poses in observations and actions: the external camera's "
         "(default; independent of where the robot base stood) or the robot base's",
+    )
+    p.add_argument(
+        "--workers",
+        type=positive_int,
+        default=None,
+        help="processes working on episodes in parallel (default: one per CPU core)",
     )
     add_common(p)
     p.set_defaults(func=run)

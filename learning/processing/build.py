@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import multiprocessing
+import os
+import time
+from collections.abc import Callable, Iterator
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -39,6 +43,50 @@ def select_episodes(store: EpisodeStore, query: str | None) -> list[EpisodeRecor
     return [r for r in records if r.status in COMPLETE]
 
 
+def _process_file(
+    path: Path,
+    out_hw: tuple[int, int],
+    segmenter: Segmenter | None,
+    preview: Path | None,
+    pose_frame: str,
+) -> tuple[float, list[Episode]]:
+    """One recorded episode file -> (its rate [Hz], its processed segments). Any error comes
+    back as a DatasetError with its message (other errors may not survive pickling back from a
+    worker process)."""
+    try:
+        ep = read_aligned(path)
+        return ep.meta.rate_hz, process_episode(ep, out_hw, segmenter, preview, pose_frame)
+    except Exception as exc:
+        raise DatasetError(str(exc)) from exc
+
+
+def _processed(
+    jobs: list[tuple[str, Path]],
+    workers: int,
+    *args: Any,
+) -> Iterator[tuple[str, tuple[float, list[Episode]]]]:
+    """(episode id, result of ``_process_file``) in the order of ``jobs``: in this process for
+    one worker, else in ``workers`` processes started by forkserver (no torch or OpenCV thread
+    state inherited from this one); an error names the episode it came from."""
+    if workers <= 1:
+        for eid, path in jobs:
+            try:
+                yield eid, _process_file(path, *args)
+            except Exception as exc:
+                raise DatasetError(f"episode {eid}: {exc}") from exc
+        return
+    ctx = multiprocessing.get_context("forkserver")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        futures = [(eid, pool.submit(_process_file, path, *args)) for eid, path in jobs]
+        for eid, future in futures:
+            try:
+                yield eid, future.result()
+            except Exception as exc:
+                for _, f in futures:
+                    f.cancel()
+                raise DatasetError(f"episode {eid}: {exc}") from exc
+
+
 def build_dataset(
     store: EpisodeStore,
     records: list[EpisodeRecord],
@@ -48,20 +96,32 @@ def build_dataset(
     segmenter: Segmenter | None = None,
     on_episode: Callable[[int, int, str], None] | None = None,
     pose_frame: str = "camera",
+    workers: int | None = None,
 ) -> dict[str, Any]:
     """Process ``records`` into the dataset folder ``out``; returns a summary. ``pose_frame``:
-    the frame of the TCP poses in observations and actions (learning.features)."""
+    the frame of the TCP poses in observations and actions (learning.features). ``workers``:
+    processes that process episodes in parallel (None: one per CPU core; never more than
+    episodes; 1: this process only); the dataset is the same whatever the count (episodes in
+    the order of ``records``), and ``on_episode(k, n, id)`` follows that order. The summary's
+    ``episodes_per_s`` covers reading and processing, not writing the dataset."""
     features.check_pose_frame(pose_frame)
     if not records:
         raise DatasetError("no complete episodes match; record some first (`armimic record`)")
+    n = len(records)
+    if workers is not None and workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    workers = min(n, os.cpu_count() or 1 if workers is None else workers)
     episodes: list[Episode] = []
     rates = set()
-    for k, rec in enumerate(records):
-        ep = read_aligned(store.file_path(rec))
-        rates.add(ep.meta.rate_hz)
-        episodes += process_episode(ep, out_hw, segmenter, preview, pose_frame)
+    t0 = time.monotonic()
+    jobs = [(r.id, store.file_path(r)) for r in records]
+    results = _processed(jobs, workers, out_hw, segmenter, preview, pose_frame)
+    for k, (eid, (rate, segments)) in enumerate(results):
+        rates.add(rate)
+        episodes += segments
         if on_episode:
-            on_episode(k + 1, len(records), rec.id)
+            on_episode(k + 1, n, eid)
+    seconds = time.monotonic() - t0
     if len(rates) != 1:
         raise DatasetError(f"episodes were recorded at different rates {sorted(rates)} Hz")
     rate = rates.pop()
@@ -74,4 +134,6 @@ def build_dataset(
         "steps": sum(len(e.steps) for e in episodes),
         "rate_hz": rate,
         "pose_frame": pose_frame,
+        "workers": workers,
+        "episodes_per_s": n / max(seconds, 1e-9),
     }
