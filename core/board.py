@@ -6,7 +6,8 @@ Frames (metres):
   ``squares_x`` (to the right on the sheet), y along ``squares_y`` (down the sheet), z = x × y,
   i.e. pointing INTO the board (down into the table when the sheet lies face up). The printed
   surface is z = 0.
-- ``marker``: the gripper marker's frame, same convention with its origin at the marker's centre.
+- ``plate``: the hand-eye plate's frame (a small ChArUco on the gripper), the same convention:
+  origin at the first outer corner of its chessboard, z into the plate.
 
 The same function draws the printable sheet and the texture the mock world renders, so the mock's
 board is exactly the one a user prints. Detection runs OpenCV's ``CharucoDetector`` and a PnP with
@@ -37,7 +38,11 @@ MIN_CORNER_FRACTION = 0.6
 MAX_REPROJECTION_PX = 2.0
 
 
-#: The aruco dictionaries a board or marker may use: name -> (OpenCV id, number of markers).
+#: A gripper plate pose needs at least this many of its inner corners seen (not on one line).
+MIN_PLATE_CORNERS = 4
+
+
+#: The aruco dictionaries a board or plate may use: name -> (OpenCV id, number of markers).
 _DICTIONARIES = {
     "DICT_4X4_50": (cv2.aruco.DICT_4X4_50, 50), "DICT_4X4_100": (cv2.aruco.DICT_4X4_100, 100),
     "DICT_5X5_100": (cv2.aruco.DICT_5X5_100, 100), "DICT_6X6_250": (cv2.aruco.DICT_6X6_250, 250),
@@ -50,7 +55,7 @@ def _check_dictionary(name: str, owner: str) -> None:
 
 
 class BoardNotFound(CalibrationError):  # noqa: N818 (the contract's name, issue 15)
-    """No usable board (or marker) pose in an image; the message says why."""
+    """No usable board (or plate) pose in an image; the message says why."""
 
 
 class PinholeModel(Protocol):
@@ -114,21 +119,65 @@ DEFAULT_BOARD = BoardSpec()
 
 
 @dataclass(frozen=True)
-class MarkerSpec:
-    """A single ArUco marker (the gripper marker for hand-eye): dictionary, id, black side [m]."""
+class PlateSpec:
+    """The small ChArUco plate on the gripper for hand-eye calibration.
+
+    dictionary: aruco dictionary name; squares_x, squares_y: chessboard squares; square_m,
+    marker_m: square and marker side [m]; first_id: its markers are ids first_id, first_id + 1,
+    ... (kept clear of the table board's ids, 0 up); quiet_m: white border [m] around the
+    squares (the plate's edge). Its ``(squares_x - 1) * (squares_y - 1)`` inner corners are
+    chessboard saddle points, located to a small fraction of a pixel even when small.
+    """
 
     dictionary: str = "DICT_4X4_50"
-    marker_id: int = 49
-    size_m: float = 0.04
+    squares_x: int = 4
+    squares_y: int = 3
+    square_m: float = 0.020
+    marker_m: float = 0.015
+    first_id: int = 40
+    quiet_m: float = 0.005
 
     def __post_init__(self) -> None:
-        _check_dictionary(self.dictionary, "MarkerSpec")
-        if not 0 <= self.marker_id < _DICTIONARIES[self.dictionary][1]:
-            raise ValueError(f"MarkerSpec.marker_id {self.marker_id} is not in {self.dictionary}")
+        _check_dictionary(self.dictionary, "PlateSpec")
+        if self.squares_x < 3 or self.squares_y < 3:
+            raise ValueError(f"PlateSpec needs >= 3x3 squares, got "
+                             f"{self.squares_x}x{self.squares_y}")  # fmt: skip
+        if not 0.0 < self.marker_m < self.square_m:
+            raise ValueError(f"PlateSpec.marker_m ({self.marker_m}) must be in (0, square_m="
+                             f"{self.square_m})")  # fmt: skip
+        size = _DICTIONARIES[self.dictionary][1]
+        if self.first_id < 0 or self.first_id + self.n_markers > size:
+            raise ValueError(f"PlateSpec ids {self.first_id}..{self.first_id + self.n_markers - 1}"
+                             f" are not all in {self.dictionary} (0..{size - 1})")  # fmt: skip
+        if self.quiet_m < 0.0:
+            raise ValueError(f"PlateSpec.quiet_m ({self.quiet_m}) must be >= 0")
+
+    @property
+    def n_markers(self) -> int:
+        """Markers on the plate (in the white squares)."""
+        return self.squares_x * self.squares_y // 2
+
+    @property
+    def n_corners(self) -> int:
+        """Inner chessboard corners, the points a detection can find."""
+        return (self.squares_x - 1) * (self.squares_y - 1)
+
+    @property
+    def size_m(self) -> tuple[float, float]:
+        """Width and height [m] of the plate, quiet border included."""
+        return (self.squares_x * self.square_m + 2 * self.quiet_m,
+                self.squares_y * self.square_m + 2 * self.quiet_m)  # fmt: skip
+
+    @property
+    def corners_m(self) -> FloatArray:
+        """The inner corners (n_corners, 3) in the plate frame [m], in OpenCV's ChArUco id
+        order (row by row along x)."""
+        return np.asarray(_plate_charuco(self).getChessboardCorners(), dtype=np.float64)
 
 
-#: The marker on the gripper for hand-eye calibration; its id is outside DEFAULT_BOARD's ids.
-GRIPPER_MARKER = MarkerSpec()
+#: 4x3 squares of 20 mm, 15 mm markers (ids 40-45), 5 mm border: a 90 x 70 mm plate, about the
+#: side of a 2F-85 class gripper body, with 6 corners.
+GRIPPER_PLATE = PlateSpec()
 
 
 @dataclass(frozen=True)
@@ -143,16 +192,19 @@ class TouchPoint:
 
 @dataclass(frozen=True)
 class BoardDetection:
-    """A board (or marker) pose found in one image.
+    """A board (or plate) pose found in one image.
 
-    T_cam_board: the board frame in the camera's optical frame (4x4 [m]). n_corners: points used.
-    reprojection_rms_px: RMS reprojection error of those points [px]. image_points: (n, 2) [px].
+    T_cam_board: the board (plate) frame in the camera's optical frame (4x4 [m]). n_corners:
+    points used. reprojection_rms_px: RMS reprojection error of those points [px].
+    image_points: (n, 2) [px], the corners found; object_points: (n, 3) [m], the same corners
+    in the board (plate) frame.
     """
 
     T_cam_board: FloatArray
     n_corners: int
     reprojection_rms_px: float
     image_points: FloatArray
+    object_points: FloatArray
 
 
 def touch_points(spec: BoardSpec = DEFAULT_BOARD) -> tuple[TouchPoint, ...]:
@@ -181,28 +233,37 @@ def board_texture(spec: BoardSpec = DEFAULT_BOARD, px_per_m: float = 4000.0) -> 
     (px_per_m / 39.37 dpi) its squares measure ``spec.square_m``."""
     if not px_per_m > 0:
         raise ValueError(f"px_per_m must be > 0, got {px_per_m}")
-    board = _charuco(spec)
-    hi_sq = max(math.ceil(spec.square_m * px_per_m), 60)
-    hi = np.asarray(board.generateImage((spec.squares_x * hi_sq, spec.squares_y * hi_sq),
-                                        marginSize=0, borderBits=1), dtype=np.uint8)  # fmt: skip
-    sheet = _resample(hi, hi_sq / spec.square_m, (0.0, 0.0), spec.size_m, px_per_m,
-                      texture_origin_m(spec))  # fmt: skip
+    sheet = _charuco_image(_charuco(spec), spec.square_m, spec.size_m, px_per_m,
+                           texture_origin_m(spec))  # fmt: skip
     _draw_rings(sheet, spec, px_per_m)
     return sheet
 
 
-def marker_texture(marker: MarkerSpec = GRIPPER_MARKER, px_per_m: float = 4000.0,
-                   quiet_m: float = 0.005) -> NDArray[np.uint8]:  # fmt: skip
-    """The marker with a white quiet zone of ``quiet_m`` [m] around it, grayscale (H, W); pixel
-    (u, v)'s centre is the marker point (-s/2 - quiet_m + (u + 0.5) / px_per_m, ..., 0)."""
-    dictionary = _dictionary(marker.dictionary)
-    hi_px = max(math.ceil(marker.size_m * px_per_m), 20 * (dictionary.markerSize + 2))
-    hi = np.asarray(cv2.aruco.generateImageMarker(dictionary, marker.marker_id, hi_px,
-                                                  borderBits=1), dtype=np.uint8)  # fmt: skip
-    half = marker.size_m / 2
-    side = marker.size_m + 2 * quiet_m
-    return _resample(hi, hi_px / marker.size_m, (-half, -half), (side, side), px_per_m,
-                     (-half - quiet_m, -half - quiet_m))  # fmt: skip
+def plate_origin_m(plate: PlateSpec = GRIPPER_PLATE) -> tuple[float, float]:
+    """Plate coordinates (x0, y0) [m] of the plate's top-left edge (the quiet border's corner):
+    the origin of ``plate_texture`` in the convention of ``texture_origin_m``."""
+    return (-plate.quiet_m, -plate.quiet_m)
+
+
+def plate_texture(plate: PlateSpec = GRIPPER_PLATE, px_per_m: float = 4000.0) -> NDArray[np.uint8]:
+    """The gripper plate (squares and quiet border) as a grayscale image (H, W) at
+    ``px_per_m``, origin ``plate_origin_m``; printed at px_per_m / 39.37 dpi its squares measure
+    ``plate.square_m``."""
+    if not px_per_m > 0:
+        raise ValueError(f"px_per_m must be > 0, got {px_per_m}")
+    return _charuco_image(_plate_charuco(plate), plate.square_m, plate.size_m, px_per_m,
+                          plate_origin_m(plate))  # fmt: skip
+
+
+def _charuco_image(board: cv2.aruco.CharucoBoard, square_m: float, size_m: tuple[float, float],
+                   px_per_m: float, origin: tuple[float, float]) -> NDArray[np.uint8]:  # fmt: skip
+    """The ChArUco squares drawn finely, resampled onto a white sheet of ``size_m`` at
+    ``px_per_m`` whose top-left edge is the board point ``origin``."""
+    sx, sy = board.getChessboardSize()
+    hi_sq = max(math.ceil(square_m * px_per_m), 60)
+    hi = np.asarray(board.generateImage((sx * hi_sq, sy * hi_sq), marginSize=0, borderBits=1),
+                    dtype=np.uint8)  # fmt: skip
+    return _resample(hi, hi_sq / square_m, (0.0, 0.0), size_m, px_per_m, origin)
 
 
 def texture_homography(px_per_m: float, origin_m: tuple[float, float], K: FloatArray,
@@ -224,37 +285,40 @@ def detect_board(image: NDArray[np.uint8], intrinsics: PinholeModel,
     found (board partly hidden or too small), the corners lie on one line, or they reproject
     worse than MAX_REPROJECTION_PX.
     """
+    return _detect_charuco(image, intrinsics, _charuco(spec), spec.min_corners, "board",
+                           "is the board in view, lit and in focus?",
+                           "the board is partly hidden or too small in the image")  # fmt: skip
+
+
+def detect_plate(image: NDArray[np.uint8], intrinsics: PinholeModel,
+                 plate: PlateSpec = GRIPPER_PLATE) -> BoardDetection:  # fmt: skip
+    """The gripper plate's pose in one image (``T_cam_board`` holds T_cam_plate) from its inner
+    corners; raises BoardNotFound when none of its markers is seen or fewer than
+    MIN_PLATE_CORNERS corners are found."""
+    return _detect_charuco(image, intrinsics, _plate_charuco(plate), MIN_PLATE_CORNERS,
+                           "gripper plate", "does the plate face the camera?",
+                           "the plate is partly hidden, too oblique or too far")  # fmt: skip
+
+
+def _detect_charuco(image: NDArray[np.uint8], intrinsics: PinholeModel,
+                    board: cv2.aruco.CharucoBoard, min_corners: int, what: str, hint_none: str,
+                    hint_few: str) -> BoardDetection:  # fmt: skip
     gray = _gray(image)
     K, dist = intrinsics.K, np.asarray(intrinsics.coeffs, dtype=np.float64)
-    detector = cv2.aruco.CharucoDetector(_charuco(spec), _charuco_params(K, dist),
-                                         _detector_params())  # fmt: skip
+    detector = cv2.aruco.CharucoDetector(board, _charuco_params(K, dist), _detector_params())
     corners, ids, _, marker_ids = detector.detectBoard(gray)
-    if marker_ids is None or len(marker_ids) == 0:
-        raise BoardNotFound("no board markers seen: is the board in view, lit and in focus?")
+    # the detector reports every marker of the dictionary it saw, another board's too
+    own = 0 if marker_ids is None else int(np.isin(marker_ids, board.getIds()).sum())
+    if own == 0:
+        raise BoardNotFound(f"no {what} markers seen: {hint_none}")
     n = 0 if ids is None else len(ids)
-    if n < spec.min_corners:
-        raise BoardNotFound(
-            f"only {n} of {spec.n_corners} board corners seen ({len(marker_ids)} markers): the "
-            f"board is partly hidden or too small in the image; need >= {spec.min_corners}"
-        )
-    obj, img = _charuco(spec).matchImagePoints(list(corners), ids)
+    total = len(board.getChessboardCorners())
+    if n < min_corners:
+        raise BoardNotFound(f"only {n} of {total} {what} corners seen ({own} markers): "
+                            f"{hint_few}; need >= {min_corners}")  # fmt: skip
+    obj, img = board.matchImagePoints(list(corners), ids)
     return _solve(np.asarray(obj, np.float64).reshape(-1, 3),
-                  np.asarray(img, np.float64).reshape(-1, 2), K, dist, "board corners")  # fmt: skip
-
-
-def detect_marker(image: NDArray[np.uint8], intrinsics: PinholeModel,
-                  marker: MarkerSpec = GRIPPER_MARKER) -> BoardDetection:  # fmt: skip
-    """The marker's pose (``T_cam_board`` holds T_cam_marker) from its 4 corners; raises
-    BoardNotFound when the marker is not seen."""
-    detector = cv2.aruco.ArucoDetector(_dictionary(marker.dictionary), _detector_params())
-    corners, ids, _ = detector.detectMarkers(_gray(image))
-    found = [] if ids is None else np.flatnonzero(ids.ravel() == marker.marker_id)
-    if len(found) == 0:
-        raise BoardNotFound(f"marker {marker.marker_id} ({marker.dictionary}) not seen")
-    h = marker.size_m / 2
-    obj = np.array([[-h, -h, 0.0], [h, -h, 0.0], [h, h, 0.0], [-h, h, 0.0]])
-    K, dist = intrinsics.K, np.asarray(intrinsics.coeffs, dtype=np.float64)
-    return _solve(obj, corners[found[0]].reshape(4, 2).astype(np.float64), K, dist, "marker")
+                  np.asarray(img, np.float64).reshape(-1, 2), K, dist, f"{what} corners")
 
 
 def _solve(obj: FloatArray, img: FloatArray, K: FloatArray, dist: FloatArray,
@@ -273,7 +337,7 @@ def _solve(obj: FloatArray, img: FloatArray, K: FloatArray, dist: FloatArray,
     T = np.eye(4)
     T[:3, :3] = cv2.Rodrigues(rvec)[0]
     T[:3, 3] = tvec.ravel()
-    return BoardDetection(T, len(obj), rms, img)
+    return BoardDetection(T, len(obj), rms, img, obj)
 
 
 def _gray(image: NDArray[np.uint8]) -> NDArray[np.uint8]:
@@ -333,6 +397,13 @@ def _dictionary(name: str) -> cv2.aruco.Dictionary:
 def _charuco(spec: BoardSpec) -> cv2.aruco.CharucoBoard:
     return cv2.aruco.CharucoBoard((spec.squares_x, spec.squares_y), spec.square_m, spec.marker_m,
                                   _dictionary(spec.dictionary))  # fmt: skip
+
+
+@functools.lru_cache(maxsize=8)
+def _plate_charuco(plate: PlateSpec) -> cv2.aruco.CharucoBoard:
+    ids = np.arange(plate.first_id, plate.first_id + plate.n_markers, dtype=np.int32)
+    return cv2.aruco.CharucoBoard((plate.squares_x, plate.squares_y), plate.square_m,
+                                  plate.marker_m, _dictionary(plate.dictionary), ids)  # fmt: skip
 
 
 def _charuco_params(K: FloatArray, dist: FloatArray) -> cv2.aruco.CharucoParameters:

@@ -19,8 +19,9 @@ API for front ends (the CLI ``armimic calibrate`` and the console's Calibration 
   ``r.redo_last()`` drops the last accepted touch.
 - Robot touch, the same state machine: ``RobotTouchRoutine(board_in_cam, spec, T_tool0_tip)``;
   ``confirm(q)`` when the TCP (or pointer tip) rests on the next point (jogged or in freedrive).
-- Hand-eye (eye-to-hand, the camera fixed, a marker on the gripper): ``hand_eye(T_base_tcp,
-  T_cam_marker)`` over >= 8 robot poses.
+- Hand-eye (eye-to-hand, the camera fixed, a small ChArUco plate on the gripper):
+  ``hand_eye(T_base_tcp, plates, intrinsics)`` over >= 8 robot poses, the plate's corners of
+  all images refined jointly.
 - ``run_touch(headset, routine, tick, on_event, should_stop)`` drives a TouchRoutine from a
   headset until every point is in (or ``should_stop``); ``tick`` advances a stepped mock world.
 """
@@ -35,6 +36,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from scipy.optimize import least_squares
 
 from core.board import (
     DEFAULT_BOARD,
@@ -42,6 +44,7 @@ from core.board import (
     BoardDetection,
     BoardNotFound,
     BoardSpec,
+    PinholeModel,
     TouchPoint,
     detect_board,
     touch_points,
@@ -124,7 +127,7 @@ def board_in_frames(frames: Sequence[RgbdFrame], spec: BoardSpec = DEFAULT_BOARD
     best = min(found, key=lambda d: d.reprojection_rms_px)
     T = mean_pose([d.T_cam_board for d in found])
     rms = float(np.mean([d.reprojection_rms_px for d in found]))
-    return BoardDetection(T, best.n_corners, rms, best.image_points)
+    return BoardDetection(T, best.n_corners, rms, best.image_points, best.object_points)
 
 
 def board_in_image(image: EgocentricImage, spec: BoardSpec = DEFAULT_BOARD) -> FloatArray:
@@ -325,21 +328,28 @@ class RobotTouchRoutine(_PointRoutine):
         return self._take(fk(q, self._T_tool0_tip)[:3, 3])
 
 
-def hand_eye(T_base_tcp: Sequence[FloatArray], T_cam_marker: Sequence[FloatArray],
-             method: int = cv2.CALIB_HAND_EYE_PARK) -> CalibrationResult:  # fmt: skip
-    """T_base_cam, eye-to-hand: the camera fixed, a marker on the gripper seen at each pose.
+def hand_eye(T_base_tcp: Sequence[FloatArray], plates: Sequence[BoardDetection],
+             intrinsics: PinholeModel) -> CalibrationResult:  # fmt: skip
+    """T_base_cam, eye-to-hand: the camera fixed, the gripper plate seen at each robot pose.
 
-    T_base_tcp[i]: the TCP in the base at pose i; T_cam_marker[i]: the marker in the camera
-    (``core.board.detect_marker``), >= MIN_HANDEYE_POSES of them. OpenCV's solver is written for
-    eye-in-hand (it returns the camera in the gripper); handed the INVERTED gripper poses
-    (base in the TCP frame, as if the base were the moving "gripper") its answer is the camera
-    in the base. Residuals: per pose, the distance [mm] between the marker seen (in base, via
-    the result) and the marker where the mean grip puts it.
+    T_base_tcp[i]: the TCP in the base at pose i (4x4 [m]); plates[i]: the plate found in the
+    camera image at that pose (``core.board.detect_plate``: its pose and its corners, image and
+    plate frame), >= MIN_HANDEYE_POSES of them; intrinsics: the camera's (K, distortion).
+
+    Two steps. OpenCV's solver (Park) gives a first T_base_cam from the per-image plate poses:
+    written for eye-in-hand (it returns the camera in the gripper), it is handed the INVERTED
+    gripper poses (the base in the TCP frame, as if the base were the moving "gripper"), and its
+    answer is the camera in the base. A small plate's per-image pose is good to a few mm and a
+    degree or more, so T_base_cam and the plate's mount on the TCP are then refined together
+    (``refine_hand_eye``), minimising the reprojection error of every corner in every image.
+
+    Residuals: per pose, the RMS distance [mm] at the plate between the corners seen and where
+    the result puts them (their reprojection error [px] times depth / focal length).
     """
-    A, B = list(T_base_tcp), list(T_cam_marker)
+    A, B = list(T_base_tcp), list(plates)
     if len(A) != len(B) or len(A) < MIN_HANDEYE_POSES:
-        raise CalibrationError(f"hand-eye needs >= {MIN_HANDEYE_POSES} robot poses with the marker "
-                               f"seen, got {len(A)} poses and {len(B)} markers")  # fmt: skip
+        raise CalibrationError(f"hand-eye needs >= {MIN_HANDEYE_POSES} robot poses with the plate "
+                               f"seen, got {len(A)} poses and {len(B)} plates")  # fmt: skip
     spread = max(math.degrees(rotation_angle(a[:3, :3], b[:3, :3]))
                  for a, b in itertools.combinations(A, 2))  # fmt: skip
     if spread < MIN_HANDEYE_ROTATION_DEG:
@@ -347,16 +357,77 @@ def hand_eye(T_base_tcp: Sequence[FloatArray], T_cam_marker: Sequence[FloatArray
                                f"need >= {MIN_HANDEYE_ROTATION_DEG:.0f}: tilt the gripper "
                                "about different axes")  # fmt: skip
     inv = [invert(a) for a in A]
+    seen = [b.T_cam_board for b in B]
     R, t = cv2.calibrateHandEye([T[:3, :3] for T in inv], [T[:3, 3] for T in inv],
-                                [T[:3, :3] for T in B], [T[:3, 3] for T in B], method=method)
+                                [T[:3, :3] for T in seen], [T[:3, 3] for T in seen],
+                                method=cv2.CALIB_HAND_EYE_PARK)  # fmt: skip
     T_base_cam = np.eye(4)
     T_base_cam[:3, :3] = R
     T_base_cam[:3, 3] = np.ravel(t)
-    marker_base = np.array([(T_base_cam @ b)[:3, 3] for b in B])
-    grip = mean_pose([invert(a) @ T_base_cam @ b for a, b in zip(A, B, strict=True)])
-    predicted = np.array([(a @ grip)[:3, 3] for a in A])
+    T_tcp_plate = mean_pose([a @ T_base_cam @ b for a, b in zip(inv, seen, strict=True)])
+    T_base_cam, T_tcp_plate = refine_hand_eye(A, B, intrinsics, T_base_cam, T_tcp_plate)
     return _result("base_cam", "handeye", T_base_cam,
-                   np.linalg.norm(marker_base - predicted, axis=1), len(A))  # fmt: skip
+                   _handeye_residuals_m(A, B, intrinsics, T_base_cam, T_tcp_plate),
+                   len(A))  # fmt: skip
+
+
+def refine_hand_eye(T_base_tcp: Sequence[FloatArray], plates: Sequence[BoardDetection],
+                    intrinsics: PinholeModel, T_base_cam: FloatArray,
+                    T_tcp_plate: FloatArray) -> tuple[FloatArray, FloatArray]:  # fmt: skip
+    """(T_base_cam, T_tcp_plate) [m] that minimise the reprojection error [px] of every plate
+    corner in every image (Levenberg-Marquardt from the given first guesses): corner j of image
+    i is predicted at ``K proj(inv(T_base_cam) @ T_base_tcp[i] @ T_tcp_plate @ p_j)``, with the
+    camera's distortion. Raises CalibrationError when the solver does not converge."""
+    K, dist = intrinsics.K, np.asarray(intrinsics.coeffs, dtype=np.float64)
+
+    def unpack(x: FloatArray) -> tuple[FloatArray, FloatArray]:
+        return _from_vec(x[:6]), _from_vec(x[6:])
+
+    def residuals(x: FloatArray) -> FloatArray:
+        T_cam_base = invert(_from_vec(x[:6]))
+        T_tp = _from_vec(x[6:])
+        out = []
+        for a, b in zip(T_base_tcp, plates, strict=True):
+            T = T_cam_base @ a @ T_tp
+            proj, _ = cv2.projectPoints(b.object_points, cv2.Rodrigues(T[:3, :3])[0], T[:3, 3],
+                                        K, dist)  # fmt: skip
+            out.append((proj.reshape(-1, 2) - b.image_points).ravel())
+        return np.concatenate(out)
+
+    fit = least_squares(residuals, np.concatenate([_to_vec(T_base_cam), _to_vec(T_tcp_plate)]),
+                        method="lm", x_scale="jac")  # fmt: skip
+    if not fit.success:
+        raise CalibrationError(f"hand-eye refinement did not converge: {fit.message}")
+    return unpack(fit.x)
+
+
+def _handeye_residuals_m(T_base_tcp: Sequence[FloatArray], plates: Sequence[BoardDetection],
+                         intrinsics: PinholeModel, T_base_cam: FloatArray,
+                         T_tcp_plate: FloatArray) -> FloatArray:  # fmt: skip
+    """Per pose: RMS [m] at the plate of the corners' reprojection errors."""
+    K, dist = intrinsics.K, np.asarray(intrinsics.coeffs, dtype=np.float64)
+    T_cam_base = invert(T_base_cam)
+    out = []
+    for a, b in zip(T_base_tcp, plates, strict=True):
+        T = T_cam_base @ a @ T_tcp_plate
+        P = b.object_points @ T[:3, :3].T + T[:3, 3]
+        proj, _ = cv2.projectPoints(P, np.zeros(3), np.zeros(3), K, dist)
+        err_px = np.linalg.norm(proj.reshape(-1, 2) - b.image_points, axis=1)
+        err_m = err_px * P[:, 2] / K[0, 0]
+        out.append(float(np.sqrt(np.mean(err_m**2))))
+    return np.asarray(out)
+
+
+def _to_vec(T: FloatArray) -> FloatArray:
+    """A rigid transform as (rotation vector [rad], translation [m])."""
+    return np.concatenate([cv2.Rodrigues(T[:3, :3])[0].ravel(), T[:3, 3]])
+
+
+def _from_vec(x: FloatArray) -> FloatArray:
+    T = np.eye(4)
+    T[:3, :3] = cv2.Rodrigues(np.asarray(x[:3], dtype=np.float64))[0]
+    T[:3, 3] = x[3:6]
+    return T
 
 
 def run_touch(headset: HeadsetLink, routine: TouchRoutine, tick: Callable[[], None],

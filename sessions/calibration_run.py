@@ -27,11 +27,11 @@ from functools import partial
 
 from core.board import (
     DEFAULT_BOARD,
-    GRIPPER_MARKER,
+    GRIPPER_PLATE,
     BoardDetection,
     BoardNotFound,
     BoardSpec,
-    detect_marker,
+    detect_plate,
 )
 from core.poses import FloatArray
 from core.rigid_fit import CalibrationError
@@ -43,7 +43,7 @@ from hal.mock.camera import MockCamera
 from hal.mock.headset import MockHeadset
 from hal.mock.robot import MockRobot
 from hal.mock.world import MockWorld
-from hal.types import EgocentricImage, RgbdFrame
+from hal.types import CameraIntrinsics, EgocentricImage, RgbdFrame
 from sessions.anchor import pose_difference
 from sessions.builder import session_devices
 from sessions.calibrate import (
@@ -71,7 +71,7 @@ BOARD_VIEWS = 5
 VIEW_CHANGE_MM, VIEW_CHANGE_DEG = 20.0, 3.0
 #: Wall time [s] the board method waits for a first headset image before it gives up.
 NO_IMAGES_S = 10.0
-#: Robot poses a hand-eye run takes with the marker seen (>= MIN_HANDEYE_POSES).
+#: Robot poses a hand-eye run takes with the gripper plate seen (>= MIN_HANDEYE_POSES).
 HANDEYE_POSES = 10
 #: Mock world time [s] a stand-in routine may take before it is given up as stuck.
 MOCK_LIMIT_S = 300.0
@@ -278,22 +278,23 @@ def robot_touch(devices: Devices, person: Person, T_tool0_tip: FloatArray,
 
 
 def robot_handeye(devices: Devices, person: Person) -> RunResult:
-    """T_base_cam by hand-eye (eye-to-hand): the gripper marker seen by the camera at
-    HANDEYE_POSES arm poses, each confirmed by the person once the arm is still there (on the
-    mock the arm is moved to poses the stand-in picks; a pose where the marker is not seen is
-    skipped there and asked again with real devices)."""
+    """T_base_cam by hand-eye (eye-to-hand): the gripper plate (``core.board.GRIPPER_PLATE``)
+    seen by the camera at HANDEYE_POSES arm poses, each confirmed by the person once the arm is
+    still there (on the mock the arm is moved to poses the stand-in picks; a pose where the
+    plate is not seen is skipped there and asked again with real devices)."""
     camera, robot = _camera(devices), _robot(devices)
     world = stand_in(devices, camera, robot)
     pace = _Pace(world, person)
     planned = None if world is None else person_mock.arm_poses_for_handeye(world, HANDEYE_POSES)
     T_base_tcp: list[FloatArray] = []
-    T_cam_marker: list[FloatArray] = []
+    plates: list[BoardDetection] = []
     serial = ""
+    intrinsics: CameraIntrinsics | None = None
     for i in itertools.count():
-        if len(T_cam_marker) == HANDEYE_POSES or (planned is not None and i == len(planned)):
+        if len(plates) == HANDEYE_POSES or (planned is not None and i == len(planned)):
             break
-        prompt = (f"pose {len(T_cam_marker) + 1} of {HANDEYE_POSES}: move the arm (freedrive) "
-                  "so the gripper marker faces the camera, tilted another way than before, "
+        prompt = (f"pose {len(plates) + 1} of {HANDEYE_POSES}: move the arm (freedrive) "
+                  "so the gripper plate faces the camera, tilted another way than before, "
                   "hold it still and confirm")  # fmt: skip
         if planned is not None:
             robot.move_j(planned[i])
@@ -306,18 +307,19 @@ def robot_handeye(devices: Devices, person: Person) -> RunResult:
         state, frame = robot.read_state(), camera.read_latest(max_age_s=1.0)
         serial = frame.serial
         try:
-            marker = detect_marker(frame.color, frame.intrinsics, GRIPPER_MARKER)
+            plate = detect_plate(frame.color, frame.intrinsics, GRIPPER_PLATE)
         except BoardNotFound as exc:
             pace.say(f"pose {i + 1}: {exc}; not used")
             continue
         T_base_tcp.append(state.T_base_tcp)
-        T_cam_marker.append(marker.T_cam_board)
-        pace.say(f"pose {len(T_cam_marker)} of {HANDEYE_POSES}: marker seen, reprojection "
-                 f"{marker.reprojection_rms_px:.2f} px")  # fmt: skip
-    if len(T_cam_marker) < MIN_HANDEYE_POSES:
-        raise CalibrationError(f"the gripper marker was seen at {len(T_cam_marker)} poses, need "
+        plates.append(plate)
+        intrinsics = frame.intrinsics
+        pace.say(f"pose {len(plates)} of {HANDEYE_POSES}: plate seen, {plate.n_corners} "
+                 f"corners, reprojection {plate.reprojection_rms_px:.2f} px")  # fmt: skip
+    if intrinsics is None or len(plates) < MIN_HANDEYE_POSES:
+        raise CalibrationError(f"the gripper plate was seen at {len(plates)} poses, need "
                                f">= {MIN_HANDEYE_POSES}: nothing stored")  # fmt: skip
-    return RunResult(hand_eye(T_base_tcp, T_cam_marker), {"camera": serial})
+    return RunResult(hand_eye(T_base_tcp, plates, intrinsics), {"camera": serial})
 
 
 def _camera(devices: Devices) -> RgbdCamera:

@@ -103,16 +103,18 @@ def test_touch_progress_names_each_point_and_its_residual(
     assert any(line.startswith(last) for line in lines)
 
 
-def test_handeye_on_the_mock_world(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """The gripper marker's 4-corner pose is the weak part (a 40 mm marker ~1 m away: a degree
-    or more of rotation per view at 1280x720, far worse at 640x480), so hand-eye misses the
-    2 mm / 0.2 deg the other methods reach; asserted here is what it does reach."""
-    rc, out, progress = calibrate(tmp_path, capsys, "robot", "handeye",
-                                  NOISE_FREE + "width = 1280\nheight = 720\n")  # fmt: skip
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_handeye_on_the_mock_world(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                   seed: int) -> None:  # fmt: skip
+    """The gripper's ChArUco plate at the RealSense's default 640x480, noise-free: within
+    2 mm / 0.2 deg of the truth (measured 0.18-0.37 mm, 0.011-0.022 deg over seeds 0-4; the
+    old single 40 mm marker was refused here, residual 21 mm), the residual honest (< 1 mm)."""
+    rc, out, progress = calibrate(tmp_path, capsys, "robot", "handeye", NOISE_FREE,
+                                  "--seed", str(seed))  # fmt: skip
     assert rc == 0, out
-    assert out["method"] == "handeye" and out["points"] >= 8
-    assert out["error_mm"] < 10.0 and out["error_deg"] < 0.5 and out["residual_mm"] < 5.0
-    assert "pose 1 of 10: marker seen" in progress
+    assert out["method"] == "handeye" and out["points"] == 10
+    assert out["error_mm"] < 2.0 and out["error_deg"] < 0.2 and out["residual_mm"] < 1.0
+    assert "pose 1 of 10: plate seen" in progress
     assert [c.method for c in stored(tmp_path)] == ["handeye"]
 
 

@@ -9,12 +9,13 @@ import pytest
 from core.board import (
     DEFAULT_BOARD,
     FINGERTIP_RADIUS_M,
-    GRIPPER_MARKER,
+    GRIPPER_PLATE,
     BoardNotFound,
     board_texture,
     detect_board,
-    detect_marker,
-    marker_texture,
+    detect_plate,
+    plate_origin_m,
+    plate_texture,
     texture_homography,
     texture_origin_m,
     touch_points,
@@ -119,19 +120,20 @@ def test_touch_points_are_numbered_in_the_margin_and_not_collinear() -> None:
     assert 0.005 < FINGERTIP_RADIUS_M < 0.012
 
 
-def test_detect_marker_recovers_a_known_pose() -> None:
-    quiet = 0.005
-    tex = marker_texture(GRIPPER_MARKER, PPM, quiet)
+def test_detect_plate_recovers_a_known_pose() -> None:
+    tex = plate_texture(GRIPPER_PLATE, PPM)
     T = np.eye(4)
     T[:3, :3] = rpy_to_matrix(0.3, 0.2, 0.5)
     T[:3, 3] = (0.05, 0.02, 0.5)
-    half = GRIPPER_MARKER.size_m / 2 + quiet
-    H = texture_homography(PPM, (-half, -half), INTR.K, T)
+    H = texture_homography(PPM, plate_origin_m(GRIPPER_PLATE), INTR.K, T)
     img = cv2.warpPerspective(tex, H, (INTR.width, INTR.height), borderValue=110)
-    dt, dr = errors(detect_marker(img, INTR).T_cam_board, T)
-    assert dt < 3.0 and dr < 1.0
-    with pytest.raises(BoardNotFound, match="marker 49"):
-        detect_marker(render(board_pose(0, 0, 0)), INTR)
+    det = detect_plate(np.asarray(img, np.uint8), INTR)
+    assert det.n_corners == GRIPPER_PLATE.n_corners == 6
+    np.testing.assert_allclose(det.object_points, GRIPPER_PLATE.corners_m)
+    dt, dr = errors(det.T_cam_board, T)
+    assert dt < 2.0 and dr < 1.0
+    with pytest.raises(BoardNotFound, match="no gripper plate markers seen"):
+        detect_plate(render(board_pose(0, 0, 0)), INTR)
 
 
 def random_pose(rng: np.random.Generator) -> FloatArray:

@@ -14,6 +14,7 @@ import pytest
 from core.board import (
     DEFAULT_BOARD,
     FINGERTIP_RADIUS_M,
+    GRIPPER_PLATE,
     BoardDetection,
     BoardNotFound,
     board_texture,
@@ -59,7 +60,7 @@ def pose(rpy: tuple[float, float, float], xyz: tuple[float, float, float]) -> Fl
 #: The camera looks down at the board from ~0.7 m; the headset's track frame is somewhere else.
 T_CAM_BOARD = pose((-0.6, 0.1, 0.3), (-0.07, -0.05, 0.7))
 T_TRACK_CAM = pose((1.9, -0.2, 0.7), (0.4, 1.1, -0.3))
-DETECTION = BoardDetection(T_CAM_BOARD, 24, 0.1, np.zeros((24, 2)))
+DETECTION = BoardDetection(T_CAM_BOARD, 24, 0.1, np.zeros((24, 2)), np.zeros((24, 3)))
 
 
 def errors(T: FloatArray, T_true: FloatArray) -> tuple[float, float]:
@@ -221,34 +222,76 @@ def test_robot_touch_routine_recovers_the_camera_in_the_base() -> None:
     assert dt < 2.0 and dr < 0.2 and res.kind == "base_cam"
 
 
-def handeye_data(rng: np.random.Generator, n: int, spread_rad: float, noise_m: float):
-    T_tcp_marker = pose((0.1, -0.2, 0.3), (0.02, 0.0, 0.05))
+#: The RealSense's default colour stream, with some lens distortion (the solver must use it).
+INTR_640 = CameraIntrinsics(640, 480, 615.4, 615.4, 319.3, 241.3, (0.08, -0.15, 0.001, -0.001, 0.0))
+T_TCP_PLATE = pose((1.4, 0.1, -0.2), (-0.04, -0.05, -0.1))
+
+
+def plate_view(T_cam_plate: FloatArray, rng: np.random.Generator,
+               noise_px: float) -> BoardDetection:  # fmt: skip
+    """The plate's corners as a camera (INTR_640) sees them at T_cam_plate, with pixel noise."""
+    obj = GRIPPER_PLATE.corners_m
+    img, _ = cv2.projectPoints(obj, cv2.Rodrigues(T_cam_plate[:3, :3])[0], T_cam_plate[:3, 3],
+                               INTR_640.K, np.asarray(INTR_640.coeffs))  # fmt: skip
+    img = img.reshape(-1, 2) + rng.normal(0.0, noise_px, (len(obj), 2))
+    return BoardDetection(T_cam_plate.copy(), len(obj), noise_px, img, obj)
+
+
+def handeye_data(rng: np.random.Generator, n: int, spread_rad: float, noise_px: float,
+                 pose_error_deg: float = 0.0) -> tuple[list[FloatArray], list[BoardDetection]]:
+    """n robot poses with the plate 0.55-0.9 m in front of the camera, turned towards it and
+    tilted up to spread_rad about random axes; each view's plate pose is off by
+    pose_error_deg about an axis in the plate (as a small plate's PnP pose is) while its corners
+    are exact but for noise_px of pixel noise."""
     A, B = [], []
+    centre = np.array([GRIPPER_PLATE.squares_x, GRIPPER_PLATE.squares_y, 0.0]) * (
+        GRIPPER_PLATE.square_m / 2)
     for _ in range(n):
-        T_base_tcp = pose(tuple(rng.uniform(-spread_rad, spread_rad, 3) + np.array([np.pi, 0, 0])),
-                          tuple(rng.uniform((-0.2, 0.2, 0.1), (0.2, 0.4, 0.4))))  # fmt: skip
-        T = invert(T_BASE_CAM) @ T_base_tcp @ T_tcp_marker
-        T[:3, 3] += rng.normal(0, noise_m, 3)
-        A.append(T_base_tcp)
-        B.append(T)
+        T_cam_plate = pose(tuple(rng.uniform(-spread_rad, spread_rad, 3)), (0.0, 0.0, 0.0))
+        T_cam_plate[:3, 3] = rng.uniform((-0.15, -0.1, 0.55), (0.15, 0.1, 0.9)) - (
+            T_cam_plate[:3, :3] @ centre)
+        view = plate_view(T_cam_plate, rng, noise_px)
+        off = pose((np.deg2rad(pose_error_deg) * rng.choice([-1, 1]), 0.0, 0.0), (0, 0, 0))
+        A.append(T_BASE_CAM @ T_cam_plate @ invert(T_TCP_PLATE))
+        B.append(replace(view, T_cam_board=T_cam_plate @ off))
     return A, B
 
 
 def test_hand_eye_recovers_the_camera_in_the_base() -> None:
     A, B = handeye_data(np.random.default_rng(0), 10, 0.5, 0.0)
-    res = hand_eye(A, B)
+    res = hand_eye(A, B, INTR_640)
     dt, dr = errors(res.T, T_BASE_CAM)
+    assert dt < 0.01 and dr < 0.001
+    assert res.residual_mm < 0.01 and (res.method, res.points) == ("handeye", 10)
+    noisy = hand_eye(*handeye_data(np.random.default_rng(1), 12, 0.5, 0.3), INTR_640)
+    dt, dr = errors(noisy.T, T_BASE_CAM)
     assert dt < 2.0 and dr < 0.2
-    assert res.residual_mm < 0.1 and (res.method, res.points) == ("handeye", 10)
-    noisy = hand_eye(*handeye_data(np.random.default_rng(1), 12, 0.5, 0.001))
-    assert 0.3 < noisy.residual_mm < 5.0
+    assert 0.1 < noisy.residual_mm < 1.0  # 0.3 px at ~0.7 m is ~0.35 mm at the plate
+
+
+def test_hand_eye_refines_with_the_corners_of_every_view() -> None:
+    """Per-view plate poses off by 3 deg (a small plate's PnP pose near face-on), corners
+    exact: the per-pose solve alone is millimetres off, the joint corner refinement is not."""
+    A, B = handeye_data(np.random.default_rng(2), 10, 0.5, 0.0, pose_error_deg=3.0)
+    dt, dr = errors(hand_eye(A, B, INTR_640).T, T_BASE_CAM)
+    assert dt < 0.01 and dr < 0.001
 
 
 def test_hand_eye_refuses_too_few_or_too_similar_poses() -> None:
     with pytest.raises(CalibrationError, match=">= 8 robot poses"):
-        hand_eye(*handeye_data(np.random.default_rng(0), 7, 0.5, 0.0))
+        hand_eye(*handeye_data(np.random.default_rng(0), 7, 0.5, 0.0), INTR_640)
     with pytest.raises(CalibrationError, match="differ by at most"):
-        hand_eye(*handeye_data(np.random.default_rng(0), 10, 0.02, 0.0))
+        hand_eye(*handeye_data(np.random.default_rng(0), 10, 0.02, 0.0), INTR_640)
+
+
+def test_hand_eye_residual_shows_robot_poses_that_do_not_match() -> None:
+    """One robot pose 1 cm off (the arm moved before the image, a wrong TCP reading): that
+    pose's residual stands out."""
+    A, B = handeye_data(np.random.default_rng(3), 10, 0.5, 0.0)
+    A[4] = A[4].copy()
+    A[4][:3, 3] += (0.01, 0.0, 0.0)
+    res = hand_eye(A, B, INTR_640)
+    assert int(np.argmax(res.residuals_mm)) == 4 and res.residuals_mm[4] > 2.0
 
 
 def render(T_cam_board: FloatArray, intr: CameraIntrinsics) -> np.ndarray:

@@ -1,5 +1,5 @@
 """The mock world's side of calibration (issue 15): hidden truth, the board in both views, hand
-tracking noise, the scripted touch routine, the freedrive routine and the gripper marker."""
+tracking noise, the scripted touch routine, the freedrive routine and the gripper plate."""
 
 from __future__ import annotations
 
@@ -12,9 +12,10 @@ import pytest
 from core.board import (
     DEFAULT_BOARD,
     FINGERTIP_RADIUS_M,
-    GRIPPER_MARKER,
+    GRIPPER_PLATE,
+    BoardNotFound,
     detect_board,
-    detect_marker,
+    detect_plate,
     touch_points,
 )
 from core.kinematics import fk
@@ -205,7 +206,10 @@ def test_freedrive_puts_the_pointer_on_each_point_and_confirms_it_once():
     assert world.robot_sim.contact is None  # it touched the sheet, never pushed into the table
 
 
-def test_gripper_marker_is_seen_at_eight_handeye_poses():
+def test_gripper_plate_is_seen_at_every_handeye_pose():
+    """At the RealSense's default 640x480 the plate's corners are found at all 10 poses, where
+    the truth projects them to a fraction of a pixel (chessboard saddle points), and the poses'
+    rotations are spread."""
     world = MockWorld(WorldConfig(mode="robot", **NOISE_FREE))
     robot = MockRobot(world=world)
     robot.connect()
@@ -217,24 +221,31 @@ def test_gripper_marker_is_seen_at_eight_handeye_poses():
         robot.move_j(q, speed=2.0)
         assert world.robot_sim.contact is None
         frame = world.render_external()
-        det = detect_marker(frame.color, frame.intrinsics, GRIPPER_MARKER)
-        T_cam_marker = (np.linalg.inv(truth.T_world_cam) @ truth.T_world_base
-                        @ fk(robot.read_state().q) @ truth.T_tool0_marker)  # fmt: skip
-        # the rendered marker's corners are where the truth projects them, to within the aruco
-        # corner refinement's pull on a ~30 px marker (up to ~1.5 px); a single 40 mm marker's
-        # PnP pose is only good to ~1 cm at 0.8 m, a hand-eye solve averages many
-        h = GRIPPER_MARKER.size_m / 2
-        obj = np.array([[-h, -h, 0], [h, -h, 0], [h, h, 0], [-h, h, 0], [0, 0, 0]], float)
-        cam_pts = obj @ T_cam_marker[:3, :3].T + T_cam_marker[:3, 3]
+        assert frame.color.shape[:2] == (480, 640)
+        det = detect_plate(frame.color, frame.intrinsics, GRIPPER_PLATE)
+        assert det.n_corners == GRIPPER_PLATE.n_corners
+        T_cam_plate = (np.linalg.inv(truth.T_world_cam) @ truth.T_world_base
+                       @ fk(robot.read_state().q) @ truth.T_tool0_plate)  # fmt: skip
+        cam_pts = det.object_points @ T_cam_plate[:3, :3].T + T_cam_plate[:3, 3]
         uv = (frame.intrinsics.K @ cam_pts.T).T
         uv = uv[:, :2] / uv[:, 2:]
-        assert np.abs(det.image_points - uv[:4]).max() < 2.0
-        rotations.append(T_cam_marker[:3, :3])
+        assert np.abs(det.image_points - uv).max() < 0.5
+        rotations.append(T_cam_plate[:3, :3])
     # distinct orientations: every pair differs by more than 5 deg
     for i in range(len(rotations)):
         for j in range(i + 1, len(rotations)):
             c = (np.trace(rotations[i].T @ rotations[j]) - 1) / 2
             assert np.degrees(np.arccos(np.clip(c, -1, 1))) > 5.0
+
+
+def test_gripper_plate_ids_are_not_the_boards():
+    """The table board and the gripper plate share a dictionary: neither is taken for the
+    other (the board's markers alone are no plate, and the reverse)."""
+    world = MockWorld(WorldConfig(mode="robot", **NOISE_FREE))
+    frame = world.render_external()  # the arm at home: its plate faces away
+    with pytest.raises(BoardNotFound, match="no gripper plate markers seen"):
+        detect_plate(frame.color, frame.intrinsics, GRIPPER_PLATE)
+    assert detect_board(frame.color, frame.intrinsics, DEFAULT_BOARD).n_corners >= 20
 
 
 def test_clutter_keeps_off_the_board():

@@ -1,9 +1,10 @@
-"""What the mock world offers calibration: the printed board on its table, a marker on the
-gripper, a scripted freedrive of the arm onto the board points, and arm poses for hand-eye.
+"""What the mock world offers calibration: the printed board on its table, a ChArUco plate on
+the gripper, a scripted freedrive of the arm onto the board points, and arm poses for hand-eye.
 
 Frames follow ``core.board``: the board frame has its origin at the first chessboard corner and
-z pointing INTO the sheet (down into the table); the marker frame has its origin at the marker's
-centre, z into the plate. All poses are 4x4 [m] in world (the mock headset's track frame).
+z pointing INTO the sheet (down into the table); the gripper plate's frame is the same
+convention (origin at its chessboard's first outer corner, z into the plate). All poses are
+4x4 [m] in world (the mock headset's track frame).
 
 The world keeps these poses to itself when ``reveal_calibration`` is false; only
 ``MockWorld.truth()`` (CLI reports and tests) hands them out then.
@@ -19,11 +20,12 @@ import numpy as np
 
 from core.board import (
     DEFAULT_BOARD,
-    GRIPPER_MARKER,
+    GRIPPER_PLATE,
     BoardSpec,
-    MarkerSpec,
+    PlateSpec,
     board_texture,
-    marker_texture,
+    plate_origin_m,
+    plate_texture,
     texture_origin_m,
 )
 from core.ik import ik_solutions, start_solution
@@ -42,13 +44,21 @@ BOARD_CENTER_XY = (0.16, 0.28)
 BOARD_JITTER_M, BOARD_JITTER_DEG = 0.01, 5.0
 #: The sheet's printed surface above the table top [m] (paper on the table; no z-fighting).
 BOARD_LIFT_M = 0.0003
-#: Texture resolution of the rendered sheet and marker [px/m] (0.25 mm texels).
+#: Texture resolution of the rendered sheet and plate [px/m] (0.25 mm texels).
 TEXTURE_PX_PER_M = 4000.0
-#: The gripper marker's quiet zone around the black square [m].
-MARKER_QUIET_M = 0.008
-#: The marker plate on the gripper, in tool0: on the body's -y side, facing out (-y of tool0).
-T_TOOL0_MARKER = pose(np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]]),
-                      (0.0, -(GRIPPER.body_radius + 0.006), 0.045))  # fmt: skip
+
+
+def _plate_mount(plate: PlateSpec) -> FloatArray:
+    """T_tool0_plate: the plate flat on the gripper body's -y side, 6 mm proud of it, facing out
+    (plate z = tool0 +y, into the body), its x along tool0 x, its centre 45 mm below the flange."""
+    R = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+    centre = np.array([plate.squares_x, plate.squares_y, 0.0]) * plate.square_m / 2
+    return pose(R, np.array([0.0, -(GRIPPER.body_radius + 0.006), 0.045]) - R @ centre)
+
+
+#: The gripper plate (``core.board.GRIPPER_PLATE``) in tool0.
+T_TOOL0_PLATE = _plate_mount(GRIPPER_PLATE)
+T_TOOL0_PLATE.setflags(write=False)
 #: The pointer the freedrive touches the board with: the closed fingertips' end, in tool0 (a
 #: TCP for ``core.kinematics.fk``), 10 mm beyond the grasp TCP.
 POINTER_TCP = translation(0.0, 0.0, GRIPPER.body_length + GRIPPER.finger_length)
@@ -58,15 +68,15 @@ POINTER_TCP.setflags(write=False)
 @dataclass(frozen=True)
 class MockTruth:
     """The mock world's true set-up, for CLI reports and tests only (never for sessions):
-    robot base, external camera (optical frame), the board and the gripper marker's mount in
+    robot base, external camera (optical frame), the board and the gripper plate's mount in
     world / tool0, 4x4 [m]."""
 
     T_world_base: FloatArray
     T_world_cam: FloatArray
     T_world_board: FloatArray
-    T_tool0_marker: FloatArray
+    T_tool0_plate: FloatArray
     board: BoardSpec
-    marker: MarkerSpec
+    plate: PlateSpec
 
 
 def board_pose(rng: np.random.Generator, spec: BoardSpec = DEFAULT_BOARD) -> FloatArray:
@@ -99,8 +109,8 @@ def _board_mips(spec: BoardSpec) -> tuple[F32, ...]:
 
 
 @lru_cache(maxsize=4)
-def _marker_mips(marker: MarkerSpec) -> tuple[F32, ...]:
-    return mipmaps(marker_texture(marker, TEXTURE_PX_PER_M, MARKER_QUIET_M))
+def _plate_mips(plate: PlateSpec) -> tuple[F32, ...]:
+    return mipmaps(plate_texture(plate, TEXTURE_PX_PER_M))
 
 
 def board_primitive(T_world_board: FloatArray, spec: BoardSpec = DEFAULT_BOARD) -> TexturedQuad:
@@ -109,12 +119,10 @@ def board_primitive(T_world_board: FloatArray, spec: BoardSpec = DEFAULT_BOARD) 
                         texture_origin_m(spec))  # fmt: skip
 
 
-def marker_primitive(T_world_tool0: FloatArray,
-                     marker: MarkerSpec = GRIPPER_MARKER) -> TexturedQuad:  # fmt: skip
-    """The gripper marker plate (marker + quiet zone) where the flange is now."""
-    half = marker.size_m / 2 + MARKER_QUIET_M
-    return TexturedQuad(T_world_tool0 @ T_TOOL0_MARKER, _marker_mips(marker),
-                        TEXTURE_PX_PER_M, (-half, -half))  # fmt: skip
+def plate_primitive(T_world_tool0: FloatArray) -> TexturedQuad:
+    """The gripper plate (GRIPPER_PLATE at T_TOOL0_PLATE) where the flange is now."""
+    return TexturedQuad(T_world_tool0 @ T_TOOL0_PLATE, _plate_mips(GRIPPER_PLATE),
+                        TEXTURE_PX_PER_M, plate_origin_m(GRIPPER_PLATE))  # fmt: skip
 
 
 def board_points_world(T_world_board: FloatArray, points_board: FloatArray) -> FloatArray:
@@ -124,45 +132,61 @@ def board_points_world(T_world_board: FloatArray, points_board: FloatArray) -> F
 
 
 # ----------------------------------------------------------------------- hand-eye poses
+#: A hand-eye pose turns the plate within this angle [deg] of the line to the camera and keeps
+#: it within this range [m] of it: at 640x480 (f ~ 615 px) the plate's 15 mm markers are then
+#: >= ~7 px across, enough to be decoded.
+HANDEYE_MAX_FACING_DEG = 35.0
+HANDEYE_MAX_RANGE_M = 0.95
+#: Candidate tool0 positions, relative to the base (dx, dy) [m], and tool-axis tilts about world
+#: x and y [deg], each tilt once (the plate turned to the camera, two poses with one tilt differ
+#: by only a few degrees); tried in order, heights cycling.
+_HANDEYE_OFFSETS = ((-0.24, 0.10), (-0.16, 0.04), (-0.10, 0.28), (-0.20, 0.30), (-0.04, 0.30),
+                    (-0.24, 0.10), (0.00, 0.20), (-0.08, 0.12), (-0.16, 0.04), (0.04, 0.30),
+                    (-0.20, 0.30), (-0.10, 0.28), (0.00, 0.20), (-0.24, 0.10))  # fmt: skip
+_HANDEYE_TILTS = ((20, 0), (0, -20), (15, 15), (15, -15), (0, -25), (30, 5), (25, -15),
+                  (-15, -15), (8, 8), (-8, -28), (10, -30), (30, -5), (5, -10),
+                  (-10, -5))  # fmt: skip
+_HANDEYE_HEIGHTS = (0.30, 0.36, 0.42, 0.33, 0.39)  # tool0 [m]: the fingertips 0.16 m lower
+
+
 def handeye_poses(T_world_base: FloatArray, T_world_cam: FloatArray,
                   n: int = 10) -> list[FloatArray]:  # fmt: skip
     """``n`` distinct arm configurations [rad] (>= 8 for a hand-eye solve) over the table, the
-    gripper marker turned towards the camera, with tilts about different axes so the rotations
-    between them are well spread. Each is reachable and faces the marker within 60 deg of the
-    camera; raises ValueError when fewer than ``n`` are found."""
+    gripper plate turned towards the camera, with tilts about different axes so the rotations
+    between them are well spread. Each is reachable, faces the plate within
+    HANDEYE_MAX_FACING_DEG of the camera and keeps it within HANDEYE_MAX_RANGE_M; raises
+    ValueError when fewer than ``n`` are found."""
     if n < 1:
         raise ValueError(f"handeye_poses: n must be >= 1, got {n}")
     base_xy = T_world_base[:2, 3]
     cam = T_world_cam[:3, 3]
+    centre = np.array([GRIPPER_PLATE.squares_x, GRIPPER_PLATE.squares_y, 0.0]) * (
+        GRIPPER_PLATE.square_m / 2)  # fmt: skip
     out: list[FloatArray] = []
-    offsets = [(-0.24, 0.10), (-0.20, 0.22), (-0.10, 0.28), (-0.28, -0.02), (-0.14, 0.16),
-               (-0.22, -0.12), (-0.06, 0.22), (-0.30, 0.14), (-0.16, 0.04), (-0.12, 0.30),
-               (-0.26, 0.20), (-0.18, -0.06)]  # fmt: skip
-    tilts = [(20, 0), (0, 20), (-20, 0), (0, -20), (15, 15), (-15, 15), (15, -15), (-15, -15),
-             (25, 5), (5, 25), (-25, -5), (-5, -25)]  # fmt: skip
-    heights = [0.30, 0.36, 0.42, 0.33, 0.39]  # tool0 [m]: the fingertips 0.16 m lower
-    for i, ((dx, dy), (ax, ay)) in enumerate(zip(offsets, tilts, strict=True)):
-        p = np.array([base_xy[0] + dx, base_xy[1] + dy, heights[i % len(heights)]])
+    for i, ((dx, dy), (ax, ay)) in enumerate(zip(_HANDEYE_OFFSETS, _HANDEYE_TILTS, strict=True)):
+        p = np.array([base_xy[0] + dx, base_xy[1] + dy, _HANDEYE_HEIGHTS[i % 5]])
         down = axis_angle(np.array([1.0, 0.0, 0.0]), np.deg2rad(ax)) @ axis_angle(
             np.array([0.0, 1.0, 0.0]), np.deg2rad(ay)) @ np.array([0.0, 0.0, -1.0])  # fmt: skip
-        # marker normal (-y of tool0) towards the camera, in the plane normal to the tool axis
+        # plate normal (-y of tool0) towards the camera, in the plane normal to the tool axis
         to_cam = cam - p
         face = to_cam - (to_cam @ down) * down
         face /= np.linalg.norm(face)
         y = -face
         R = np.column_stack([np.cross(y, down), y, down])
-        T_world_tool0 = pose(R, p)
-        normal = T_world_tool0[:3, :3] @ T_TOOL0_MARKER[:3, 2]  # into the plate
-        if -normal @ (to_cam / np.linalg.norm(to_cam)) < np.cos(np.deg2rad(60)):
+        T_world_plate = pose(R, p) @ T_TOOL0_PLATE
+        sight = cam - T_world_plate[:3, :3] @ centre - T_world_plate[:3, 3]
+        dist = float(np.linalg.norm(sight))
+        facing = np.degrees(np.arccos(-T_world_plate[:3, 2] @ sight / dist))
+        if facing > HANDEYE_MAX_FACING_DEG or dist > HANDEYE_MAX_RANGE_M:
             continue
         # elbow up, the posture nearest home: joint moves between these stay above the table
-        q = start_solution(inv(T_world_base) @ T_world_tool0, None)
+        q = start_solution(inv(T_world_base) @ pose(R, p), None)
         if q is None:
             continue
         out.append(np.asarray(q, dtype=np.float64))
         if len(out) == n:
             return out
-    raise ValueError(f"handeye_poses: only {len(out)} of {n} poses reachable with the marker "
+    raise ValueError(f"handeye_poses: only {len(out)} of {n} poses reachable with the plate "
                      "facing the camera")  # fmt: skip
 
 

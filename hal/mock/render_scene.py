@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from core.kinematics import fk
-from hal.mock.calibration import board_primitive, marker_primitive
+from hal.mock.calibration import board_primitive, plate_primitive
 from hal.mock.geometry import pose
 from hal.mock.hand import HAND_SEGMENTS, hand_joints_world
 from hal.mock.objects import BOWL_WALL, ObjectKind, SimObject
@@ -100,11 +100,11 @@ def operator_primitives(world: MockWorld) -> list[Primitive]:
 
 
 def robot_primitives(world: MockWorld) -> list[Primitive]:
-    """The arm's capsules and the hand-eye marker plate on its gripper."""
+    """The arm's capsules and the hand-eye ChArUco plate on its gripper."""
     sim = world.robot_sim
     prims: list[Primitive] = [DrawnCapsule(p0, p1, r, _ROBOT_COLORS.get(n, ROBOT_LINK))
                               for n, p0, p1, r in sim.capsules_world()]  # fmt: skip
-    prims.append(marker_primitive(sim.T_world_base @ fk(sim.q)))
+    prims.append(plate_primitive(sim.T_world_base @ fk(sim.q)))
     return prims
 
 
