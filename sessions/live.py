@@ -71,6 +71,7 @@ from sessions.anchor import (
 )
 from sessions.base_calibration import load_base
 from sessions.calibrate import MIN_BOARD_IMAGES
+from sessions.cameras import ExtraCameras
 from sessions.capture import EpisodeCapture
 from sessions.controls import ControllerEdges, ControllerInjection, Gestures
 from sessions.episode import MODALITIES, Calibration, achieved_rate_hz, check_choice
@@ -104,6 +105,7 @@ from sessions.recorder import (
     StampedPose,
 )
 from sessions.store import EpisodeRecord, EpisodeStore
+from sessions.teleop import TeleopDriver, teleop_driver
 from sessions.tracking import Tracker, TrackResult, make_tracker
 
 if TYPE_CHECKING:
@@ -269,6 +271,7 @@ class LiveSession:
         self._last_feedback: Feedback | None = None
         self._frame: RgbdFrame | None = None
         self._ego: EgocentricImage | None = None
+        self._extra = ExtraCameras(devices)
         self._camera_frames = 0
         self._begin_world()
 
@@ -287,10 +290,12 @@ class LiveSession:
         self._T_track_base = self._initial_base()
         self._base_unsaved = False
         self.tracker: Tracker = self._make_tracker()
+        self.teleop = self._make_teleop()
         self._T_wrist_tcp = self._initial_wrist_tcp()
         self._last_sample: HeadsetSample | None = None
         self._last_result: TrackResult | None = None
         self._frame = None
+        self._extra.reset()
         self._next_camera_ns: int | None = None
         self._next_grid_ns = 0
         self._missed_steps = 0
@@ -301,6 +306,13 @@ class LiveSession:
         c = self.config
         return make_tracker(c.modality, c.gripper_close_m, c.gripper_open_m,
                             c.environment_margin_m, c.scene_prior, self._table_z())  # fmt: skip
+
+    def _make_teleop(self) -> TeleopDriver | None:
+        """The real arm's driver in a ``teleop`` session (``sessions.teleop``), else None."""
+        robot = self.devices.robot
+        if self.config.modality != "teleop" or robot is None:
+            return None
+        return teleop_driver(robot, self.config.sim_dt_s, self._table_z())
 
     def _follow_world(self) -> None:
         """Start afresh when the simulated world restarted (ending an episode recorded in the
@@ -558,6 +570,8 @@ class LiveSession:
             gestures = self._edges.update(sample.controller)
             self._apply_gestures(gestures, sample)
             result = self._track(sample)
+            if self.teleop is not None:  # the hand drives the real arm, through the gate
+                result = self.teleop.drive(result, t)
             self._last_result = result
             ego = self.devices.headset.read_image()
             if ego is not None and (self._ego is None or ego.t_ns != self._ego.t_ns):
@@ -702,6 +716,7 @@ class LiveSession:
         if camera is None or (self._next_camera_ns is not None and now < self._next_camera_ns):
             return
         self._next_camera_ns = now + int(self.config.camera_period_s * 1e9)
+        self._extra.read()
         try:
             frame = camera.read_latest()
         except DeviceTimeoutError:
@@ -767,6 +782,8 @@ class LiveSession:
                 devices=self._device_names(), config=self.config.recorder,
                 on_event=self._on_recorder_event, no_environment=self._recorded_without_check(),
                 camera_calibration={} if self._anchor is None else self._anchor.to_dict(),
+                camera_poses=self._extra.poses(self.root, self._revealed_world() is not None,
+                                               self._T_world_track),
             )  # fmt: skip
             self._next_grid_ns = t
             self._missed_steps = 0
@@ -884,7 +901,8 @@ class LiveSession:
             cmd = state.gripper if state.gripper_command is None else state.gripper_command
             gripper = GripperSample(state.t_ns, float(state.gripper), cmd < 0.5)
             poses["tcp"] = StampedPose(state.t_ns, state.T_base_tcp)
-        return RecordSample(t, r.state, poses, self._frame, self._ego, None, hand, joints, gripper)
+        return RecordSample(t, r.state, poses, self._frame, self._ego, None, hand, joints, gripper,
+                            cameras=dict(self._extra.frames))
 
     def _feedback(self, r: TrackResult) -> Feedback:
         robot = self.config.modality == "robot"
