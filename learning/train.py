@@ -18,6 +18,7 @@ import json
 import math
 import os
 import time
+from collections import Counter
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -66,18 +67,27 @@ class TrainProgress:
 @dataclass(frozen=True)
 class TrainResult:
     """A finished training call: the run folder, steps done, the last logged loss (NaN when
-    nothing was logged) and the wall time of this call [s]."""
+    nothing was logged), the wall time of this call [s] and the recorded episodes per modality
+    the dataset holds (``modality_counts``)."""
 
     run: Path
     steps_done: int
     final_loss: float
     seconds: float
+    modalities: dict[str, int]
 
     def to_dict(self) -> dict[str, Any]:
         return {**asdict(self), "run": str(self.run)}
 
 
 Progress = Callable[[TrainProgress], None]
+
+
+def modality_counts(manifest: dict[str, Any]) -> dict[str, int]:
+    """Recorded episodes per modality in a dataset's manifest: its source episodes (a recording
+    split at its pauses counts once), else its stored segments (older datasets)."""
+    rows = manifest.get("source_episodes") or manifest["episodes"]
+    return dict(sorted(Counter(str(r["modality"]) for r in rows).items()))
 
 
 @dataclass(frozen=True)
@@ -289,4 +299,5 @@ def train(opts: TrainOptions, progress: Progress | None = None) -> TrainResult:
         metrics.close()
     if world > 1:
         dist.destroy_process_group()
-    return TrainResult(out, c.steps, math.nan if last is None else last.loss, time.monotonic() - t0)
+    return TrainResult(out, c.steps, math.nan if last is None else last.loss, time.monotonic() - t0,
+                       modality_counts(data.manifest))  # fmt: skip

@@ -17,10 +17,14 @@ from sessions.recorder import RecorderConfig
 
 
 def session_devices(hal_config: HalConfig, *, task: str | None = None, seed: int | None = None,
-                    realtime: bool = False, images: bool = True) -> Devices:  # fmt: skip
+                    realtime: bool = False, images: bool = True,
+                    modality: str = "robot") -> Devices:  # fmt: skip
     """The devices of ``hal_config`` (not connected). task / seed / realtime override the mock
-    world's; images=False stops the mock headset rendering egocentric images (slow)."""
+    world's; images=False stops the mock headset rendering egocentric images (slow); modality
+    ``teleop`` puts the mock world in teleop mode (the hand drives the mock robot)."""
     world = dict(hal_config.world)
+    if modality == "teleop":
+        world["mode"] = "teleop"
     world.update({k: v for k, v in (("task", task), ("seed", seed)) if v is not None})
     world["realtime"] = realtime
     headset = hal_config.headset

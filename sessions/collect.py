@@ -53,7 +53,7 @@ def record_episodes(
     if n < 1:
         raise ValueError(f"--episodes must be >= 1, got {n}")
     devices = session_devices(load_hal_config(hal_config), task=task, seed=seed,
-                              realtime=realtime, images=images)  # fmt: skip
+                              realtime=realtime, images=images, modality=modality)  # fmt: skip
     store = EpisodeStore(data_dir)
     results: list[CollectResult] = []
     for dev in devices.present():

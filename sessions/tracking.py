@@ -1,9 +1,10 @@
 """From a TCP target to a robot the operator can see: the session's view of ``core``.
 
-``RobotTracker`` (modality ``robot``) runs ``core.feasibility.FeasibilityMonitor`` (IK on the
+``RobotTracker`` (modalities ``robot`` and ``teleop``, whose IK target drives the real arm:
+``sessions.teleop``) runs ``core.feasibility.FeasibilityMonitor`` (IK on the
 current branch, limits, speed, self/environment collision, revert-and-realign) and maps the
 thumb–index distance to the gripper with ``core.gripper.GripperMapper``. ``HandTracker``
-(``hand``, ``teleop``, ``rollout``) records poses only: it allows recording whenever the hand is
+(``hand``, ``rollout``) records poses only: it allows recording whenever the hand is
 tracked. Frames: ``T_base_tcp`` TCP in the robot base; ``T_world_wrist`` and ``hand_world`` in
 world.
 """
@@ -240,7 +241,7 @@ def make_tracker(modality: str, gripper_close_m: float = 0.055, gripper_open_m: 
     scene_prior: remember the scene behind the operator (``sessions.scene_prior``);
     table_z_m: z of the table top in the robot base frame [m] that the robot's links must stay
     above (``core.feasibility.FeasibilityConfig.table_z``), None for no table plane."""
-    if modality == "robot":
+    if modality in ("robot", "teleop"):
         return RobotTracker(environment_margin_m=environment_margin_m, scene_prior=scene_prior,
                             table_z_m=table_z_m, gripper_close_m=gripper_close_m,
                             gripper_open_m=gripper_open_m)  # fmt: skip

@@ -57,7 +57,8 @@ def run(args: argparse.Namespace) -> int:
     emit(
         args,
         summary,
-        f"dataset {summary['dataset']}: {summary['episodes']} episodes, "
+        f"dataset {summary['dataset']}: {summary['episodes']} episodes "
+        f"({', '.join(f'{n} {m}' for m, n in summary['modalities'].items())}), "
         f"{summary['steps']} steps at {summary['rate_hz']} Hz, poses in the "
         f"{summary['pose_frame']} frame; {summary['episodes_per_s']:.2f} episodes/s with "
         f"{summary['workers']} worker(s)",

@@ -96,7 +96,9 @@ def run(args: argparse.Namespace) -> int:
 
     result = train(opts, show)
     if int(os.environ.get("RANK", "0")) == 0:
-        emit(args, result.to_dict(), f"trained {result.steps_done} steps -> {result.run}")
+        mix = ", ".join(f"{n} {m}" for m, n in result.modalities.items())
+        emit(args, result.to_dict(), f"trained {result.steps_done} steps on {mix} episodes "
+             f"-> {result.run}")  # fmt: skip
     return 0
 
 

@@ -15,7 +15,7 @@ next take whatever the console answers.
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from functools import partial
 
 import numpy as np
@@ -61,6 +61,21 @@ TOUCH_SETTLE_S = 0.6
 TOUCH_PRESS_S = 0.25
 #: Time constant [s] of the head leaning towards (and back from) a close look.
 LEAN_TAU_S = 0.35
+#: Teleoperation: a person watching the real arm moves this much slower than with the overlay;
+#: at the end of a move waits until the robot's TCP is within TELEOP_TOL_M [m] of where the hand
+#: went (TELEOP_PRECISE_TOL_M for the moves that must land: descend, pinch, place, release), or
+#: it stopped moving (below TELEOP_SETTLED_M_S [m/s]), for at most TELEOP_WAIT_S [s]; a
+#: precise move whose TCP settled off target is corrected by moving the hand by the error seen,
+#: the first correction overshooting by a factor in TELEOP_OVERSHOOT (judging a remote arm's
+#: distance), up to TELEOP_MAX_CORRECTIONS per move.
+TELEOP_SPEED = 0.6
+TELEOP_TOL_M = 0.03
+TELEOP_PRECISE_TOL_M = 0.004
+TELEOP_PRECISE = frozenset({"descend", "pinch", "place", "release"})
+TELEOP_SETTLED_M_S = 0.02
+TELEOP_WAIT_S = 2.0
+TELEOP_OVERSHOOT = (1.2, 1.6)
+TELEOP_MAX_CORRECTIONS = 3
 
 
 class TaskOperator:
@@ -70,6 +85,12 @@ class TaskOperator:
     ``aperture``, ``T_world_head``, ``controller``, ``arm_points()``. ``done`` turns True once X
     was pressed and released, or the take was abandoned (``abandoned``; X pressed first when a
     recording was started).
+
+    watch_robot: the robot's TCP in world now (4x4 [m]) for a teleoperator, who drives the real
+    arm and watches it instead of an overlay: slower moves, waiting for the lagging arm at the end
+    of each move, correcting (after a first overshoot) where it settled off target, and going
+    back to where the arm stopped when it stops (see the TELEOP_* constants). None: the overlay
+    operator.
     """
 
     def __init__(
@@ -80,6 +101,7 @@ class TaskOperator:
         p_too_fast: float = 0.1,
         p_too_low: float = 0.1,
         abandon_after_s: float = ABANDON_AFTER_S,
+        watch_robot: Callable[[], FloatArray] | None = None,
     ) -> None:
         if not (np.isfinite(abandon_after_s) and abandon_after_s > 0):
             raise ValueError(f"abandon_after_s must be a duration > 0 [s], got {abandon_after_s}")
@@ -117,6 +139,14 @@ class TaskOperator:
         self._move_end_s = 0.0
         self._gaze_target: FloatArray = REST_PINCH_XYZ.copy()
         self._lean = np.zeros(3)
+        self._watch_robot = watch_robot
+        #: corrections' own draws, spawned so the plan's stream stays that of the overlay operator
+        self._teleop_rng = rng.spawn(1)[0] if watch_robot is not None else None
+        self._robot_xyz: FloatArray | None = None
+        self._robot_speed = 0.0
+        self._robot_wait_until: float | None = None
+        #: corrective hand moves made watching the robot (teleoperation)
+        self.corrections = 0
 
     # ------------------------------------------------------------- feedback
     def on_feedback(self, feedback: Feedback) -> None:
@@ -148,7 +178,10 @@ class TaskOperator:
                 self._start_realign(self._held_pose(feedback))
 
     def _held_pose(self, feedback: Feedback) -> FloatArray:
-        """Where the robot holds its TCP (track = world frame, 4x4 [m]); see on_feedback."""
+        """Where the robot holds its TCP (track = world frame, 4x4 [m]); see on_feedback. A
+        teleoperator sees where the real arm stopped."""
+        if self._watch_robot is not None:
+            return self._watch_robot()
         if feedback.held_T_track_tcp is not None:
             return np.array(feedback.held_T_track_tcp, dtype=np.float64)
         if feedback.q is not None and feedback.T_track_base is not None:
@@ -206,6 +239,7 @@ class TaskOperator:
                 and not self.routine_active):  # fmt: skip
             self.not_tracking_s += dt_s
         self._t_s = t_s
+        self._observe_robot(dt_s)
         if not self.abandoned and self.not_tracking_s > self.abandon_after_s:
             self._abandon()
         while not self.done:
@@ -226,11 +260,13 @@ class TaskOperator:
             end = m.t_start_s + m.stroke.duration_s + m.hold_s
             if t_s < end:
                 break
-            if self._holding_for_tracking(m, t_s):
+            if self._holding_for_tracking(m, t_s) or self._waiting_for_robot(m, t_s):
                 break
             self._current = None
-            self._move_end_s = end if self._waiting_for_tracking_until is None else t_s
+            waited = self._waiting_for_tracking_until is not None or self._robot_wait_until
+            self._move_end_s = t_s if waited else end
             self._waiting_for_tracking_until = None
+            self._robot_wait_until = None
             if m.press is not None:
                 self.controller = ControllerState()
                 self.done = m.press == "x"
@@ -245,6 +281,41 @@ class TaskOperator:
             self._waiting_for_tracking_until = t_s + REALIGN_WAIT_S
         return t_s < self._waiting_for_tracking_until
 
+    def _observe_robot(self, dt_s: float) -> None:
+        """A teleoperator's view of the arm: where its TCP is and how fast it moves [m/s]."""
+        if self._watch_robot is None:
+            return
+        xyz = self._watch_robot()[:3, 3]
+        if self._robot_xyz is not None and dt_s > 0:
+            self._robot_speed = float(np.linalg.norm(xyz - self._robot_xyz)) / dt_s
+        self._robot_xyz = xyz.copy()
+
+    def _waiting_for_robot(self, m: Move, t_s: float) -> bool:
+        """Teleoperation, at the end of move ``m``: hold until the arm's TCP reached the move's
+        target or stopped (up to TELEOP_WAIT_S), then queue a correction of a precise move that
+        settled off target (see TaskOperator). False: go on with the queue."""
+        if self._watch_robot is None or m.routine or m.settle_target is None or self.abandoned:
+            return False
+        assert self._robot_xyz is not None and self._teleop_rng is not None
+        err = m.settle_target[:3, 3] - self._robot_xyz
+        tol = TELEOP_PRECISE_TOL_M if m.label in TELEOP_PRECISE else TELEOP_TOL_M
+        if self._robot_wait_until is None:
+            self._robot_wait_until = t_s + TELEOP_WAIT_S
+        arrived = float(np.linalg.norm(err)) <= tol
+        if not arrived and self._robot_speed > TELEOP_SETTLED_M_S and t_s < self._robot_wait_until:
+            return True
+        if arrived or m.label not in TELEOP_PRECISE or m.corrections >= TELEOP_MAX_CORRECTIONS:
+            return False
+        gain = float(self._teleop_rng.uniform(*TELEOP_OVERSHOOT)) if m.corrections == 0 else 1.0
+        T = self.T_world_pinch.copy()
+        T[:3, 3] += gain * err
+        self.corrections += 1
+        self._queue.appendleft(Move(
+            m.label, partial(np.copy, T), self.aperture, speed_factor=0.3, min_duration_s=0.3,
+            hold_s=0.1, press=m.press, settle_target=m.settle_target,
+            corrections=m.corrections + 1))  # fmt: skip
+        return False
+
     def _begin(self, m: Move, t_s: float) -> None:
         T1 = m.target()
         a1 = m.aperture() if callable(m.aperture) else m.aperture
@@ -252,6 +323,10 @@ class TaskOperator:
         speed = self.style.speed * m.speed_factor * self._rng.uniform(0.85, 1.15)
         if not m.exercise:
             speed *= self._careful
+        if self._watch_robot is not None and not m.routine:
+            speed *= TELEOP_SPEED
+            if m.settle_target is None:
+                m.settle_target = T1.copy()
         duration = max(m.min_duration_s, dist / speed)
         m.stroke = Stroke(self.T_world_pinch.copy(), T1, duration, self.aperture,
                           float(np.clip(a1, 0.0, APERTURE_MAX)), m.bulge)  # fmt: skip

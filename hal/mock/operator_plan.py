@@ -55,7 +55,9 @@ class Move:
     deliberately infeasible motion. gaze: where the head looks during the move (world [m];
     default: the move's target); view_m: lean the head to this distance [m] from the gaze point
     (None: the head stays over the body); routine: part of a calibration routine (feedback and
-    the give-up clock are ignored during it)."""
+    the give-up clock are ignored during it). settle_target: the pinch pose (world [m]) a
+    teleoperator waits for the robot's TCP to reach at the end of the move (set when it starts;
+    a correction keeps its move's); corrections: how many corrections of that move came before."""
 
     label: str
     target: Callable[[], FloatArray]
@@ -72,6 +74,8 @@ class Move:
     gaze: FloatArray | None = None
     view_m: float | None = None
     routine: bool = False
+    settle_target: FloatArray | None = None
+    corrections: int = 0
 
 
 def rest_pose(style: OperatorStyle) -> FloatArray:

@@ -9,7 +9,7 @@ from typing import Any
 from hal.errors import ConfigError
 from hal.mock.tasks import TASKS
 
-MODES = ("human", "robot")
+MODES = ("human", "robot", "teleop")
 
 
 @dataclass(frozen=True)
@@ -22,7 +22,9 @@ class WorldConfig:
     realtime: advance by a background thread at wall-clock rate (``start``/``stop``) instead of
     explicit ``step``. randomize_colors: draw object colours from a palette. clutter: number of
     distractor boxes on the table. show_robot: draw the robot in the external view (default: in
-    robot mode). headset_rate_hz: operator sample rate, 72-90 Hz like a Quest 3.
+    robot mode). teleop: the operator's hand drives the mock robot (``sessions.teleop``), whose
+    gripper moves the objects; the hand holds nothing and the operator watches the robot's TCP
+    (``MockWorld.robot_tcp``). headset_rate_hz: operator sample rate, 72-90 Hz like a Quest 3.
     p_too_fast / p_too_low: per-episode probability that the operator carries once too fast for
     the UR3e / skims the table on its first reach. width/height: image size [px] of both views.
     depth_noise: RealSense-like depth noise and holes (off gives ideal depth). base_jitter_m /
@@ -87,7 +89,7 @@ class WorldConfig:
 
     @property
     def robot_visible(self) -> bool:
-        return self.mode == "robot" if self.show_robot is None else self.show_robot
+        return self.mode != "human" if self.show_robot is None else self.show_robot
 
     @staticmethod
     def from_dict(data: dict[str, Any], where: str = "[hal.world]") -> WorldConfig:

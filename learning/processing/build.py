@@ -5,6 +5,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import time
+from collections import Counter
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -130,6 +131,7 @@ def build_dataset(
     return {
         "dataset": str(out),
         "episodes": len(records),
+        "modalities": dict(sorted(Counter(r.modality for r in records).items())),
         "segments": len(episodes),
         "steps": sum(len(e.steps) for e in episodes),
         "rate_hz": rate,
