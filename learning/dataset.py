@@ -23,7 +23,7 @@ of image it has seen.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +37,8 @@ from learning import features
 from learning.normalization import DatasetStats, Normalizer
 
 VERSION = 1
+#: The views of a dataset made before views were data, and the default of ``Episode.views``
+#: (the view names of ``sessions.align.AlignedEpisode.views``; the manifest lists a dataset's).
 VIEWS = ("ego", "ext")
 #: Suffix of the stored robot-line variant of a view (see the module docstring).
 ALT_SUFFIX = "_robotline"
@@ -65,6 +67,10 @@ class Episode:
     images: dict[str, NDArray[np.uint8]]
     #: The external camera's pose in the robot base frame (4x4) when recorded, or None.
     T_base_cam: NDArray[np.float64] | None = None
+    #: The image streams, in the order the policy stacks them.
+    views: tuple[str, ...] = VIEWS
+    #: Each view's camera pose in the robot base frame (4x4) at the first step, where known.
+    view_poses: dict[str, NDArray[np.float64]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         n = len(self.steps)
@@ -75,10 +81,12 @@ class Episode:
             )
         if not np.all(np.isfinite(self.steps)):
             raise DatasetError(f"episode {self.episode_id}: steps contain NaN or inf")
-        alts = [alt_view(v) in self.images for v in VIEWS]
+        if not self.views:
+            raise DatasetError(f"episode {self.episode_id}: no image views")
+        alts = [alt_view(v) in self.images for v in self.views]
         if any(alts) and not all(alts):
             raise DatasetError(f"episode {self.episode_id}: robot-line variant of only some views")
-        for view in (*VIEWS, *(alt_view(v) for v in VIEWS if all(alts))):
+        for view in (*self.views, *(alt_view(v) for v in self.views if all(alts))):
             if view not in self.images:
                 raise DatasetError(f"episode {self.episode_id}: missing image stream {view!r}")
             if len(self.images[view]) != n:
@@ -143,6 +151,11 @@ def write_dataset(
             raise DatasetError(f"poses in the camera frame but no camera pose for {blind[:5]}")
     if not episodes:
         raise DatasetError("no episodes to write")
+    views = episodes[0].views
+    other = next((e for e in episodes if e.views != views), None)
+    if other is not None:
+        raise DatasetError(f"episode {other.episode_id} has views {list(other.views)}, "
+                           f"{episodes[0].episode_id} has {list(views)}")  # fmt: skip
     root = Path(root)
     (root / "episodes").mkdir(parents=True, exist_ok=True)
     valid = [e.step_valid for e in episodes]
@@ -157,7 +170,7 @@ def write_dataset(
             "step_valid": e.step_valid,
             "t_s": e.t_s,
         }
-        for view in (*VIEWS, *(alt_view(v) for v in VIEWS)):
+        for view in (*views, *(alt_view(v) for v in views)):
             if view in e.images:
                 arrays[f"{view}_jpeg"], arrays[f"{view}_offsets"] = encode_jpegs(e.images[view])
         np.savez(root / "episodes" / f"{e.episode_id}.npz", allow_pickle=False, **arrays)
@@ -168,15 +181,16 @@ def write_dataset(
                 "modality": e.modality,
                 "steps": len(e.steps),
                 "has_joints": bool(e.step_valid[features.Q].all()),
-                "robot_line_variant": alt_view(VIEWS[0]) in e.images,
+                "robot_line_variant": alt_view(views[0]) in e.images,
                 "T_base_cam": None if e.T_base_cam is None else np.asarray(e.T_base_cam).tolist(),
+                "view_poses": {v: np.asarray(T).tolist() for v, T in e.view_poses.items()},
             }
         )
-    h, w = episodes[0].images[VIEWS[0]].shape[1:3]
+    h, w = episodes[0].images[views[0]].shape[1:3]
     manifest = {
         "version": VERSION,
         "rate_hz": rate_hz,
-        "views": list(VIEWS),
+        "views": list(views),
         "image_hw": [int(h), int(w)],
         "step_names": list(features.NAMES),
         "pose_frame": pose_frame,
@@ -197,11 +211,12 @@ class LoadedEpisode:
     step_valid: NDArray[np.bool_]
     jpeg: dict[str, tuple[NDArray[np.uint8], NDArray[np.int64]]]
     t_s: NDArray[np.float64]
+    views: tuple[str, ...] = VIEWS
 
     @property
     def has_alt(self) -> bool:
         """Whether the robot-line variants of the views are stored."""
-        return all(alt_view(v) in self.jpeg for v in VIEWS)
+        return all(alt_view(v) in self.jpeg for v in self.views)
 
 
 def read_manifest(root: Path) -> dict[str, Any]:
@@ -213,9 +228,9 @@ def read_manifest(root: Path) -> dict[str, Any]:
     manifest = json.loads(path.read_text())
     if manifest.get("version") != VERSION:
         raise DatasetError(f"{path}: version {manifest.get('version')}, expected {VERSION}")
-    missing = [v for v in VIEWS if v not in manifest.get("views", [])]
-    if missing:
-        raise DatasetError(f"{path}: missing image stream(s) {missing}")
+    views = manifest.get("views")
+    if not isinstance(views, list) or not views or not all(isinstance(v, str) for v in views):
+        raise DatasetError(f"{path}: 'views' must list the image streams, got {views!r}")
     if manifest.get("step_names") != list(features.NAMES):
         raise DatasetError(
             f"{path}: step layout {manifest.get('step_names')} is not {features.NAMES}"
@@ -242,8 +257,9 @@ def read_stats(root: Path) -> DatasetStats:
     return DatasetStats.from_dict(json.loads(path.read_text()))
 
 
-def load_episode(root: Path, episode_id: str) -> LoadedEpisode:
-    """Arrays of one stored episode; raises DatasetError naming a missing file or stream."""
+def load_episode(root: Path, episode_id: str, views: tuple[str, ...] = VIEWS) -> LoadedEpisode:
+    """Arrays of one stored episode with image streams ``views`` (the manifest's); raises
+    DatasetError naming a missing file or stream."""
     path = Path(root) / "episodes" / f"{episode_id}.npz"
     if not path.is_file():
         raise DatasetError(f"{path}: episode file listed in the manifest is missing")
@@ -251,20 +267,20 @@ def load_episode(root: Path, episode_id: str) -> LoadedEpisode:
         for key in (
             "steps",
             "step_valid",
-            *(f"{v}_{k}" for v in VIEWS for k in ("jpeg", "offsets")),
+            *(f"{v}_{k}" for v in views for k in ("jpeg", "offsets")),
         ):
             if key not in z:
                 raise DatasetError(f"{path}: missing array {key!r}")
         steps = z["steps"]
         if not np.all(np.isfinite(steps)):
             raise DatasetError(f"{path}: steps contain NaN or inf")
-        views = [*VIEWS, *(alt_view(v) for v in VIEWS)]
-        jpeg = {v: (z[f"{v}_jpeg"], z[f"{v}_offsets"]) for v in views if f"{v}_jpeg" in z}
+        keys = [*views, *(alt_view(v) for v in views)]
+        jpeg = {v: (z[f"{v}_jpeg"], z[f"{v}_offsets"]) for v in keys if f"{v}_jpeg" in z}
         for v, (_, off) in jpeg.items():
             if len(off) != len(steps) + 1:
                 raise DatasetError(f"{path}: {v} has {len(off) - 1} frames, steps has {len(steps)}")
         t_s = z["t_s"] if "t_s" in z else np.zeros(len(steps))
-        return LoadedEpisode(steps, z["step_valid"].astype(bool), jpeg, t_s)
+        return LoadedEpisode(steps, z["step_valid"].astype(bool), jpeg, t_s, views)
 
 
 def chunk_at(
@@ -336,7 +352,10 @@ class ChunkDataset(torch.utils.data.Dataset[dict[str, torch.Tensor]]):
         self.chunk_size = chunk_size
         self.image_hw = image_hw
         self.action_position = action_position
-        self.episodes = [load_episode(self.root, e["id"]) for e in self.manifest["episodes"]]
+        #: The image streams, in the order items stack them.
+        self.views = tuple(str(v) for v in self.manifest["views"])
+        self.episodes = [load_episode(self.root, e["id"], self.views)
+                         for e in self.manifest["episodes"]]  # fmt: skip
         if stats is None:
             stats = read_stats(self.root)
             if action_position == "relative":
@@ -407,6 +426,25 @@ class ChunkDataset(torch.utils.data.Dataset[dict[str, torch.Tensor]]):
         return np.asarray(poses[int(np.argmin(spread))], np.float64)
 
     @property
+    def view_poses(self) -> dict[str, NDArray[np.float64]]:
+        """Each view's camera pose in the robot base frame (4x4) during the recordings: the
+        episode's closest to all others, per view (deployment checks its cameras against them;
+        the egocentric view: the head's optical frame); views without a recorded pose are
+        absent (datasets written before view poses: ``ext`` from ``T_base_cam``)."""
+        out = {}
+        for v in self.views:
+            poses = [np.asarray(e["view_poses"][v]) for e in self.manifest["episodes"]
+                     if v in e.get("view_poses", {})]  # fmt: skip
+            if poses:
+                p = np.stack([T[:3, 3] for T in poses])
+                spread = np.linalg.norm(p[:, None] - p[None], axis=-1).sum(1)
+                out[v] = np.asarray(poses[int(np.argmin(spread))], np.float64)
+        cam = self.T_base_cam
+        if "ext" in self.views and "ext" not in out and cam is not None:
+            out["ext"] = cam
+        return out
+
+    @property
     def pose_frame(self) -> str:
         """Frame of the TCP poses in the step vectors (datasets written before it was recorded
         are in the base frame)."""
@@ -433,7 +471,7 @@ class ChunkDataset(torch.utils.data.Dataset[dict[str, torch.Tensor]]):
     def __getitem__(self, k: int) -> dict[str, torch.Tensor]:
         i, t, variant = self.index[k]
         ep = self.episodes[i]
-        views = [alt_view(v) if variant else v for v in VIEWS]
+        views = [alt_view(v) if variant else v for v in self.views]
         if self.frames is None:
             imgs = np.stack([self.decode(ep, v, t) for v in views])
         else:

@@ -294,16 +294,29 @@ def _depth_decoder(max_size: int | None) -> Any:
     return decode
 
 
-def camera_names(path: str | Path) -> list[str]:
-    """The further cameras an episode file records (``/cam/<name>/color`` channels), sorted."""
+def _topics(path: str | Path) -> set[str]:
+    """The topics of an episode file's channels (from its summary: nothing is decoded)."""
     try:
         with open(path, "rb") as f:
             summary = make_reader(f).get_summary()
     except Exception as exc:  # mcap raises its own errors on a damaged summary
         raise AlignmentError(f"{path}: cannot read the file's channel list: {exc}") from exc
-    channels = [] if summary is None else summary.channels.values()
-    parts = (schema.cam_topic_parts(c.topic) for c in channels)
+    return set() if summary is None else {c.topic for c in summary.channels.values()}
+
+
+def camera_names(path: str | Path) -> list[str]:
+    """The further cameras an episode file records (``/cam/<name>/color`` channels), sorted."""
+    parts = (schema.cam_topic_parts(t) for t in _topics(path))
     return sorted({p[0] for p in parts if p is not None and p[1] == "color"})
+
+
+def episode_views(path: str | Path) -> list[str]:
+    """The image streams of an episode file by view name, as ``AlignedEpisode.views`` lists
+    them, without decoding it."""
+    topics = _topics(path)
+    own = [v for v, t in (("ext", schema.EXT_COLOR), ("ego", schema.EGO_COLOR)) if t in topics]
+    parts = (schema.cam_topic_parts(t) for t in topics)
+    return [*own, *sorted({p[0] for p in parts if p is not None and p[1] == "color"})]
 
 
 def read_aligned(path: str | Path, config: AlignConfig | None = None) -> AlignedEpisode:

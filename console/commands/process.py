@@ -53,17 +53,27 @@ def run(args: argparse.Namespace) -> int:
             on_episode=tick,
             pose_frame=args.pose_frame,
             workers=args.workers,
+            views=args.views,
         )
     emit(
         args,
         summary,
         f"dataset {summary['dataset']}: {summary['episodes']} episodes "
         f"({', '.join(f'{n} {m}' for m, n in summary['modalities'].items())}), "
-        f"{summary['steps']} steps at {summary['rate_hz']} Hz, poses in the "
+        f"{summary['steps']} steps at {summary['rate_hz']} Hz, views "
+        f"{','.join(summary['views'])}, poses in the "
         f"{summary['pose_frame']} frame; {summary['episodes_per_s']:.2f} episodes/s with "
         f"{summary['workers']} worker(s)",
     )
     return 0
+
+
+def parse_views(text: str) -> list[str]:
+    views = [v.strip() for v in text.split(",")]
+    if not all(views) or len(set(views)) != len(views):
+        raise argparse.ArgumentTypeError(f"views must be distinct names joined by commas, e.g. "
+                                         f"ext,ego; got {text!r}")  # fmt: skip
+    return views
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -82,6 +92,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="camera",
         help="frame of the TCP poses in observations and actions: the external camera's "
         "(default; independent of where the robot base stood) or the robot base's",
+    )
+    p.add_argument(
+        "--views",
+        type=parse_views,
+        default=None,
+        help="image streams to process, in the policy's order, e.g. ext,ego or ext "
+        "(default: every one the episodes share)",
     )
     p.add_argument(
         "--workers",

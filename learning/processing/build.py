@@ -6,16 +6,16 @@ import multiprocessing
 import os
 import time
 from collections import Counter
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
 from learning import features
-from learning.dataset import DatasetError, Episode, write_dataset
+from learning.dataset import VIEWS, DatasetError, Episode, write_dataset
 from learning.processing.episode import process_episode
 from learning.processing.masks import Segmenter
-from sessions.align import read_aligned
+from sessions.align import episode_views, read_aligned
 from sessions.store import EpisodeRecord, EpisodeStore
 
 #: Size the processed images are stored at (H, W) [px]; training resizes to its preset's size.
@@ -50,13 +50,15 @@ def _process_file(
     segmenter: Segmenter | None,
     preview: Path | None,
     pose_frame: str,
+    views: tuple[str, ...],
 ) -> tuple[float, list[Episode]]:
     """One recorded episode file -> (its rate [Hz], its processed segments). Any error comes
     back as a DatasetError with its message (other errors may not survive pickling back from a
     worker process)."""
     try:
         ep = read_aligned(path)
-        return ep.meta.rate_hz, process_episode(ep, out_hw, segmenter, preview, pose_frame)
+        return ep.meta.rate_hz, process_episode(ep, out_hw, segmenter, preview, pose_frame,
+                                                views)  # fmt: skip
     except Exception as exc:
         raise DatasetError(str(exc)) from exc
 
@@ -88,6 +90,33 @@ def _processed(
                 raise DatasetError(f"episode {eid}: {exc}") from exc
 
 
+def shared_views(jobs: list[tuple[str, Path]]) -> tuple[str, ...]:
+    """The image streams every episode file holds: ``ego`` and ``ext`` first (the order of
+    datasets made before views were data), then further cameras by name."""
+    held = [set(episode_views(path)) for _, path in jobs]
+    common = set.intersection(*held) if held else set()
+    return (*[v for v in VIEWS if v in common], *sorted(common - set(VIEWS)))
+
+
+def check_views(jobs: list[tuple[str, Path]], views: Sequence[str] | None) -> tuple[str, ...]:
+    """``views`` (None: ``shared_views``) once every episode is known to hold them; a
+    DatasetError names the episode and the view it lacks, or says that they share none."""
+    if views is None:
+        chosen = shared_views(jobs)
+        if not chosen:
+            raise DatasetError("the episodes share no image stream; pick views with --views")
+        return chosen
+    if not views or len(set(views)) != len(views):
+        raise DatasetError(f"--views: give each view once, got {list(views)}")
+    for eid, path in jobs:
+        held = episode_views(path)
+        missing = [v for v in views if v not in held]
+        if missing:
+            raise DatasetError(f"episode {eid}: missing image stream(s) {missing}; it has "
+                               f"{held}")  # fmt: skip
+    return tuple(views)
+
+
 def build_dataset(
     store: EpisodeStore,
     records: list[EpisodeRecord],
@@ -98,13 +127,16 @@ def build_dataset(
     on_episode: Callable[[int, int, str], None] | None = None,
     pose_frame: str = "camera",
     workers: int | None = None,
+    views: Sequence[str] | None = None,
 ) -> dict[str, Any]:
     """Process ``records`` into the dataset folder ``out``; returns a summary. ``pose_frame``:
     the frame of the TCP poses in observations and actions (learning.features). ``workers``:
     processes that process episodes in parallel (None: one per CPU core; never more than
     episodes; 1: this process only); the dataset is the same whatever the count (episodes in
     the order of ``records``), and ``on_episode(k, n, id)`` follows that order. The summary's
-    ``episodes_per_s`` covers reading and processing, not writing the dataset."""
+    ``episodes_per_s`` covers reading and processing, not writing the dataset. ``views``: the
+    image streams to process, in the policy's order (None: every one the episodes share,
+    ``shared_views``)."""
     features.check_pose_frame(pose_frame)
     if not records:
         raise DatasetError("no complete episodes match; record some first (`armimic record`)")
@@ -116,7 +148,8 @@ def build_dataset(
     rates = set()
     t0 = time.monotonic()
     jobs = [(r.id, store.file_path(r)) for r in records]
-    results = _processed(jobs, workers, out_hw, segmenter, preview, pose_frame)
+    chosen = check_views(jobs, views)
+    results = _processed(jobs, workers, out_hw, segmenter, preview, pose_frame, chosen)
     for k, (eid, (rate, segments)) in enumerate(results):
         rates.add(rate)
         episodes += segments
@@ -136,6 +169,7 @@ def build_dataset(
         "steps": sum(len(e.steps) for e in episodes),
         "rate_hz": rate,
         "pose_frame": pose_frame,
+        "views": list(chosen),
         "workers": workers,
         "episodes_per_s": n / max(seconds, 1e-9),
     }

@@ -6,6 +6,8 @@ across a pause or a missed step."""
 from __future__ import annotations
 
 import itertools
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -15,9 +17,10 @@ from numpy.typing import NDArray
 from core.robot import QD_MAX
 from learning import features
 from learning.dataset import VIEWS, DatasetError, Episode, alt_view
+from learning.processing.camera import View
 from learning.processing.frame import ProcessedImage, Scene, process_image_variants
 from learning.processing.masks import Segmenter
-from learning.processing.views import ego_view, view_from_intrinsics
+from learning.processing.views import T_HEAD_OPTICAL, ego_view, view_from_intrinsics
 from sessions.align import AlignedEpisode
 
 FloatArray = NDArray[np.float64]
@@ -105,59 +108,105 @@ def _scene(ep: AlignedEpisode, i: int) -> Scene:
     )
 
 
+@dataclass(frozen=True)
+class ViewSource:
+    """One view's raw images of an episode: images (N, H, W, 3) RGB; view_at(i): the camera
+    model at step i (a fixed camera's, or the headset's at that step's head pose); depth_m
+    (N, H, W) [m] or None."""
+
+    images: NDArray[np.uint8]
+    view_at: Callable[[int], View]
+    depth_m: FloatArray | None
+
+
+def view_source(ep: AlignedEpisode, name: str) -> ViewSource:
+    """The images and camera model of view ``name`` (``AlignedEpisode.views``); DatasetError
+    names a missing view or a camera whose intrinsics or pose the recording lacks."""
+    if name not in ep.views:
+        raise DatasetError(f"episode {ep.id}: missing image stream(s) [{name!r}]; it has "
+                           f"{ep.views}")  # fmt: skip
+    if name == "ego":
+        assert ep.ego_color is not None
+        hw = ep.ego_color.shape[1:3]
+        return ViewSource(ep.ego_color, lambda i: ego_view(ep.T_world_head[i]).resized(hw), None)
+    if name == "ext":
+        assert ep.ext_color is not None
+        if ep.intrinsics is None or ep.T_world_cam is None:
+            raise DatasetError(f"episode {ep.id}: no external camera calibration")
+        ext = view_from_intrinsics(ep.intrinsics, ep.T_world_cam)
+        depth = None if ep.depth is None else ep.depth.astype(np.float64) * ep.depth_scale
+        return ViewSource(ep.ext_color, lambda i: ext, depth)
+    cam = ep.cameras[name]
+    if cam.intrinsics is None or cam.T_world_cam is None:
+        lacks = [n for n, v in (("intrinsics", cam.intrinsics), ("pose", cam.T_world_cam))
+                 if v is None]  # fmt: skip
+        raise DatasetError(f"episode {ep.id}: camera {name!r} has no {' or '.join(lacks)} "
+                           "(calibrate it: armimic calibrate camera --camera NAME)")  # fmt: skip
+    fixed = view_from_intrinsics(cam.intrinsics, cam.T_world_cam)
+    depth = (None if cam.depth is None or cam.depth_scale is None
+             else cam.depth.astype(np.float64) * cam.depth_scale)  # fmt: skip
+    return ViewSource(cam.color, lambda i: fixed, depth)
+
+
+def view_pose(ep: AlignedEpisode, name: str) -> FloatArray | None:
+    """Where view ``name``'s camera was in the robot base frame at the episode's first step
+    (4x4 [m]; the egocentric view: the head's optical frame), None when unknown."""
+    if name == "ego":
+        T_world = ep.T_world_head[0] @ T_HEAD_OPTICAL
+    elif name == "ext":
+        T_world = ep.T_world_cam
+    else:
+        T_world = ep.cameras[name].T_world_cam if name in ep.cameras else None
+    if T_world is None:
+        return None
+    T = np.linalg.inv(ep.T_world_base[0]) @ T_world
+    return T if np.all(np.isfinite(T)) else None
+
+
 def process_episode(
     ep: AlignedEpisode,
     out_hw: tuple[int, int],
     segmenter: Segmenter | None = None,
     preview: Path | None = None,
     pose_frame: str = "camera",
+    views: Sequence[str] = VIEWS,
 ) -> list[Episode]:
-    """Masked, red-lined images and step vectors (TCP poses in ``pose_frame``), one episode per
-    segment (see the module docstring) of at least 2 steps; ``preview`` gets PNGs."""
-    if ep.ext_color is None or ep.ego_color is None:
-        missing = [
-            n for n, v in (("ext_color", ep.ext_color), ("ego_color", ep.ego_color)) if v is None
-        ]
-        raise DatasetError(f"episode {ep.id}: missing image stream(s) {missing}")
-    if ep.intrinsics is None or ep.T_world_cam is None:
-        raise DatasetError(f"episode {ep.id}: no external camera calibration")
+    """Masked, red-lined images of ``views`` (``AlignedEpisode.views`` names) and step vectors
+    (TCP poses in ``pose_frame``), one episode per segment (see the module docstring) of at
+    least 2 steps; ``preview`` gets PNGs."""
+    missing = [v for v in views if v not in ep.views]
+    if missing:
+        raise DatasetError(f"episode {ep.id}: missing image stream(s) {missing}; it has "
+                           f"{ep.views}")  # fmt: skip
+    sources = {v: view_source(ep, v) for v in views}
     vecs, valid = step_vectors(ep, pose_frame)
-    ext = view_from_intrinsics(ep.intrinsics, ep.T_world_cam)
-    depth = None if ep.depth is None else ep.depth.astype(np.float64) * ep.depth_scale
     actor = actor_of(ep.modality)
     # Recordings with the virtual robot are also drawn as a deployment image is (red line along
     # the robot): the robot-line variant the training mixes in (see learning.dataset).
     alt = actor == "human" and bool(np.all(np.isfinite(ep.q)))
     actors = (actor, "robot") if alt else (actor,)
-    views = (*VIEWS, *(alt_view(v) for v in VIEWS)) if alt else VIEWS
-    images: dict[str, list[NDArray[np.uint8]]] = {v: [] for v in views}
+    keys = (*views, *(alt_view(v) for v in views)) if alt else tuple(views)
+    images: dict[str, list[NDArray[np.uint8]]] = {k: [] for k in keys}
     for i in range(ep.n_steps):
         scene = _scene(ep, i)
-        h, w = ep.ego_color.shape[1:3]
-        ego = ego_view(ep.T_world_head[i]).resized((h, w))
-        pe = process_image_variants(ep.ego_color[i], ego, scene, out_hw, None, segmenter, actors)
-        px = process_image_variants(
-            ep.ext_color[i],
-            ext,
-            scene,
-            out_hw,
-            None if depth is None else depth[i],
-            segmenter,
-            actors,
-        )
-        images["ego"].append(pe[actor].image)
-        images["ext"].append(px[actor].image)
-        if alt:
-            images[alt_view("ego")].append(pe["robot"].image)
-            images[alt_view("ext")].append(px["robot"].image)
+        done: dict[str, ProcessedImage] = {}
+        for v, src in sources.items():
+            depth = None if src.depth_m is None else src.depth_m[i]
+            out = process_image_variants(src.images[i], src.view_at(i), scene, out_hw, depth,
+                                         segmenter, actors)  # fmt: skip
+            images[v].append(out[actor].image)
+            if alt:
+                images[alt_view(v)].append(out["robot"].image)
+            done[v] = out[actor]
         if preview is not None and i % 10 == 0:
-            write_preview(preview / f"{ep.id}_{i:04d}.png", ep, i, pe[actor], px[actor], out_hw)
-    T_base_cam = np.linalg.inv(ep.T_world_base[0]) @ ep.T_world_cam
-    out = []
+            write_preview(preview / f"{ep.id}_{i:04d}.png", ep, i, sources, done, out_hw)
+    T_base_cam = view_pose(ep, "ext")
+    poses = {v: T for v in views if (T := view_pose(ep, v)) is not None}
+    out_eps = []
     for k, (a, b) in enumerate(split_at_jumps(ep.segments, ep.q, ep.t_s)):
         if b - a < 2:
             continue
-        out.append(
+        out_eps.append(
             Episode(
                 f"{ep.id}_s{k}",
                 ep.task,
@@ -166,19 +215,21 @@ def process_episode(
                 vecs[a:b],
                 valid,
                 {v: np.stack(images[v][a:b]) for v in images},
-                T_base_cam if np.all(np.isfinite(T_base_cam)) else None,
+                T_base_cam,
+                views=tuple(views),
+                view_poses=poses,
             )
         )
-    return out
+    return out_eps
 
 
-def write_preview(path: Path, ep: AlignedEpisode, i: int, pe: ProcessedImage, px: ProcessedImage,
-                  out_hw: tuple[int, int]) -> None:  # fmt: skip
-    """One PNG: raw | processed for both views, masks tinted (robot blue, hand green)."""
+def write_preview(path: Path, ep: AlignedEpisode, i: int, sources: dict[str, ViewSource],
+                  done: dict[str, ProcessedImage], out_hw: tuple[int, int]) -> None:  # fmt: skip
+    """One PNG: raw | processed for each view, masks tinted (robot blue, hand green)."""
     h, w = out_hw
     rows = []
-    for raw, p in ((ep.ego_color[i], pe), (ep.ext_color[i], px)):  # type: ignore[index]
-        r = cv2.resize(raw, (w, h), interpolation=cv2.INTER_AREA)
+    for v, p in done.items():
+        r = cv2.resize(sources[v].images[i], (w, h), interpolation=cv2.INTER_AREA)
         tint = r.copy()
         tint[p.robot_mask] = (0.5 * tint[p.robot_mask] + (0, 0, 127)).astype(np.uint8)
         tint[p.hand_mask] = (0.5 * tint[p.hand_mask] + (0, 127, 0)).astype(np.uint8)
