@@ -103,8 +103,15 @@ class MockWorld:
             self.clutter = random_clutter(cfg.task, cfg.clutter, rng)
             self.T_world_base = random_base(rng, cfg.base_jitter_m, cfg.base_jitter_deg)
             self.T_world_cam = external_camera_pose(rng, 0.01)
+            setup_seed = cfg.seed if cfg.setup_is_fixed else self.seed
+            if cfg.setup_is_fixed:  # the set-up of cfg.seed; rng still drew the same as before
+                srng = np.random.default_rng(setup_seed)
+                random_objects(cfg.task, srng, cfg.randomize_colors)
+                random_clutter(cfg.task, cfg.clutter, srng)
+                self.T_world_base = random_base(srng, cfg.base_jitter_m, cfg.base_jitter_deg)
+                self.T_world_cam = external_camera_pose(srng, 0.01)
             # streams of their own, so adding them left every other draw of a seed unchanged
-            self.T_world_board = board_pose(np.random.default_rng([self.seed, 2]), DEFAULT_BOARD)
+            self.T_world_board = board_pose(np.random.default_rng([setup_seed, 2]), DEFAULT_BOARD)
             self._hand_noise = HandNoise(cfg.hand_noise_mm, np.random.default_rng([self.seed, 3]))
             self.robot_sim = RobotSim(self.T_world_base)
             self.freedrive = FreedriveGuide(self.T_world_base)
