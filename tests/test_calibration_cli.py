@@ -13,10 +13,11 @@ import numpy as np
 import pytest
 
 from console.cli import main
-from core.board import DEFAULT_BOARD
+from core.board import DEFAULT_BOARD, GRIPPER_PLATE, detect_plate
 from core.poses import FloatArray
 from hal.mock import calibration as mock_calibration
 from hal.mock import calibration_person
+from hal.types import CameraIntrinsics
 from sessions import calibrations
 
 
@@ -33,6 +34,23 @@ def test_calibrate_board_writes_a_png_at_the_stated_scale(
     assert img.shape == (round(h_m * info["px_per_m"]), round(w_m * info["px_per_m"]))
     assert main(["calibrate", "board", "--out", str(tmp_path / "b.pdf")]) == 2
     assert "write a .png" in capsys.readouterr().err
+
+
+def test_calibrate_board_plate_writes_the_gripper_plate(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "plate.png"
+    assert main(["calibrate", "board", "--plate", "--out", str(out), "--dpi", "300", "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["sheet_mm"] == [90.0, 70.0] and info["square_mm"] == 20.0
+    img = cv2.imread(str(out), cv2.IMREAD_GRAYSCALE)
+    assert img is not None
+    assert img.shape == (round(0.070 * info["px_per_m"]), round(0.090 * info["px_per_m"]))
+    # seen face-on by a camera 1 m away with f = px_per_m [px], the PNG is its own image
+    f = info["px_per_m"]
+    intr = CameraIntrinsics(img.shape[1], img.shape[0], f, f, img.shape[1] / 2 - 0.5,
+                            img.shape[0] / 2 - 0.5)  # fmt: skip
+    assert detect_plate(np.asarray(img, np.uint8), intr, GRIPPER_PLATE).n_corners == 6
 
 
 def test_calibrate_list(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -107,7 +125,7 @@ def test_touch_progress_names_each_point_and_its_residual(
 def test_handeye_on_the_mock_world(tmp_path: Path, capsys: pytest.CaptureFixture[str],
                                    seed: int) -> None:  # fmt: skip
     """The gripper's ChArUco plate at the RealSense's default 640x480, noise-free: within
-    2 mm / 0.2 deg of the truth (measured 0.18-0.37 mm, 0.011-0.022 deg over seeds 0-4; the
+    2 mm / 0.2 deg of the truth (measured 0.13-0.40 mm, 0.005-0.042 deg over seeds 0-4; the
     old single 40 mm marker was refused here, residual 21 mm), the residual honest (< 1 mm)."""
     rc, out, progress = calibrate(tmp_path, capsys, "robot", "handeye", NOISE_FREE,
                                   "--seed", str(seed))  # fmt: skip

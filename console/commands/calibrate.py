@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 
 from console.cli import add_common, emit, fail
-from core.board import DEFAULT_BOARD, board_texture, touch_points
+from core.board import DEFAULT_BOARD, GRIPPER_PLATE, board_texture, plate_texture, touch_points
 from core.poses import translation
 from core.rigid_fit import CalibrationError
 from core.robot import GRIPPER
@@ -43,10 +43,14 @@ def cmd_board(args: argparse.Namespace) -> int:
     if out.suffix.lower() != ".png":
         return fail(args, f"--out {out}: write a .png file (printed at {args.dpi:.0f} dpi)")
     px_per_m = args.dpi / 0.0254
-    w_m, h_m = DEFAULT_BOARD.size_m
-    if not cv2.imwrite(str(out), board_texture(DEFAULT_BOARD, px_per_m)):
+    if args.plate:  # the hand-eye plate for the gripper instead of the table board
+        (w_m, h_m), square_mm = GRIPPER_PLATE.size_m, GRIPPER_PLATE.square_m * 1000
+        image = plate_texture(GRIPPER_PLATE, px_per_m)
+    else:
+        (w_m, h_m), square_mm = DEFAULT_BOARD.size_m, DEFAULT_BOARD.square_m * 1000
+        image = board_texture(DEFAULT_BOARD, px_per_m)
+    if not cv2.imwrite(str(out), image):
         return fail(args, f"could not write {out}")
-    square_mm = DEFAULT_BOARD.square_m * 1000
     emit(args, {"file": str(out), "px_per_m": px_per_m, "dpi": args.dpi,
                 "sheet_mm": [round(w_m * 1000, 1), round(h_m * 1000, 1)],
                 "square_mm": square_mm},
@@ -218,6 +222,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     board = sub.add_parser("board", help="write the printable calibration board (PNG)")
     board.add_argument("--out", required=True, help="PNG file to write")
     board.add_argument("--dpi", type=float, default=300.0, help="print resolution (default 300)")
+    board.add_argument("--plate", action="store_true",
+                       help="the hand-eye plate for the gripper (90 x 70 mm) instead of the board")
     add_common(board)
     board.set_defaults(func=cmd_board)
     lst = sub.add_parser("list", help="the stored calibrations, newest last")
