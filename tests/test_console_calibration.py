@@ -3,6 +3,7 @@ mock operator from the keyboard, the fit stored on Save, and the live session th
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -97,8 +98,10 @@ async def test_cancel_stores_nothing_and_resumes_the_session(tmp_path: Path) -> 
             assert isinstance(screen, CalibrationScreen)
             await wait_for(pilot, lambda: screen.view is not None
                            and screen.view.stage == "touch", "first ring")  # fmt: skip
-            assert "Touch point 1 of 5 (ring 1, top left) with your right index fingertip, " \
-                   "then press the left trigger" in text_of(screen, "#instruction")
+            # the mock operator's own X (end of its take) may confirm a ring meanwhile
+            assert re.fullmatch(r"Touch point \d of 5 \(ring \d, [a-z ]+\) with your right index "
+                                r"fingertip, then press the left trigger",
+                                text_of(screen, "#instruction"))  # fmt: skip
             await pilot.press("c")
             await wait_for(pilot, lambda: screen.view is None and live.session is not first,
                            "cancelled")  # fmt: skip
