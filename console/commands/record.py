@@ -51,8 +51,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--episodes", type=int, default=1, help="how many episodes to record")
     p.add_argument("--hal", default=None, metavar="CONFIG", help="HAL TOML (default: mock world)")
     p.add_argument("--realtime", action="store_true", help="run at wall-clock speed")
-    p.add_argument("--modality", choices=MODALITIES[:2], default="robot",
-                   help="robot: the virtual arm follows the hand; hand: the hand only")
+    p.add_argument("--modality", choices=MODALITIES[:3], default="robot",
+                   help="robot: the virtual arm follows the hand; hand: the hand only; teleop: "
+                   "the hand drives the real (or mock) arm through the safety gate, its "
+                   "measured joints recorded")
     p.add_argument("--seed", type=int, default=0, help="world seed of the first episode")
     p.add_argument("--operator", default="", help="operator name stored with each episode")
     p.add_argument(

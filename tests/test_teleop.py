@@ -1,0 +1,93 @@
+"""Teleop modality: the hand drives the (mock) arm through the safety gate; measured joints are
+recorded; mixed robot + hand datasets mask what each modality lacks."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from core.environment import Environment
+from core.kinematics import fk
+from core.robot import DEFAULT_TCP, Q_HOME
+from hal.mock.robot import MockRobot
+from hal.mock.world import MockWorld
+from hal.mock.world_config import WorldConfig
+from learning import features
+from learning.act.model import masked_l1
+from learning.normalization import Normalizer
+from sessions.align import AlignConfig, read_aligned
+from sessions.collect import record_episodes
+from sessions.teleop import SAFETY_PREFIX, teleop_driver
+from sessions.tracking import TrackResult
+
+
+def test_teleop_episode_records_the_measured_joints_of_the_arm_it_moved(tmp_path):
+    (r,) = record_episodes("pickplace", 1, modality="teleop", seed=3, data_dir=str(tmp_path),
+                           images=False)  # fmt: skip
+    assert r.record.modality == "teleop" and r.record.frames > 20
+    ep = read_aligned(tmp_path / r.record.file, AlignConfig(images=False))
+    assert ep.q is not None
+    assert np.abs(ep.q - np.asarray(Q_HOME)).max() > 0.3  # the arm moved from home
+    # the recorded TCP is the arm's FK of the recorded joints: measured, not the hand's IK
+    np.testing.assert_allclose(ep.T_base_tcp[-1][:3, 3], fk(ep.q[-1], DEFAULT_TCP)[:3, 3],
+                               atol=0.01)  # fmt: skip
+    assert r.human_success  # in teleop the robot's gripper moved the object
+
+
+def _tracking(q: np.ndarray) -> TrackResult:
+    return TrackResult("tracking", None, True, q=q, gripper_opening=1.0, gripper_closed=False)
+
+
+def test_a_teleop_command_into_an_obstacle_is_refused_and_the_arm_does_not_go_there():
+    world = MockWorld(WorldConfig(mode="teleop", depth_noise=False))
+    robot = MockRobot(world=world)
+    robot.connect()
+    driver = teleop_driver(robot, 1 / 72, table_z_m=None)
+    q0 = robot.read_state().q.copy()
+    q_goal = q0 + np.array([0.0, 0.15, 0.0, 0.0, 0.0, 0.0])
+    # an obstacle where the commanded motion takes the flange: a cloud along its path
+    path = [fk(q0 + s * (q_goal - q0), np.eye(4))[:3, 3] for s in np.linspace(0.3, 1.0, 8)]
+    cloud = np.concatenate([p + np.random.default_rng(0).normal(0, 0.004, (40, 3))
+                            for p in path])  # fmt: skip
+    driver.set_environment(Environment(cloud, grasp_zone_radius=0.0))
+    reached = []
+    for k in range(150):
+        out = driver.drive(_tracking(q_goal), k * 13_888_889)
+        world.step(1 / 72)
+        reached.append(robot.read_state().q.copy())
+    assert out.state == "infeasible" and out.reason == f"{SAFETY_PREFIX}environment_collision"
+    assert driver.gate.refusals, "the gate saw the command"
+    far = np.abs(np.array(reached) - q_goal).max(axis=1)
+    assert far.min() > 0.02  # it never got to the obstacle's configuration
+    # without the obstacle the same target is reached
+    driver.set_environment(None)
+    for k in range(150, 400):
+        out = driver.drive(_tracking(q_goal), k * 13_888_889)
+        world.step(1 / 72)
+    assert out.state == "tracking"
+    np.testing.assert_allclose(robot.read_state().q, q_goal, atol=0.01)
+
+
+def test_mixed_dataset_hand_episode_joint_targets_do_not_reach_the_joint_loss():
+    d = len(features.NAMES)
+    robot_steps = np.random.default_rng(1).normal(0, 1, (30, d))
+    hand_steps = np.random.default_rng(2).normal(0, 1, (30, d))
+    hand_steps[:, features.Q] = 1e6  # garbage where a hand episode has no joints
+    valid_robot = np.ones(d, bool)
+    valid_hand = np.ones(d, bool)
+    valid_hand[features.Q] = False
+    norm = Normalizer.fit([robot_steps, hand_steps], [valid_robot, valid_hand])
+    # one normalisation: the joint statistics come from the robot episode alone
+    np.testing.assert_allclose(norm.mean[features.Q], robot_steps[:, features.Q].mean(0))
+    pred = torch.zeros(2, 4, d, requires_grad=True)
+    target = torch.zeros(2, 4, d)
+    target[1, :, features.Q] = 5.0  # the hand sample's (unavailable) joint targets
+    valid = torch.from_numpy(np.stack([valid_robot, valid_hand]))
+    loss = masked_l1(pred, target, torch.zeros(2, 4, dtype=torch.bool), valid)
+    assert loss.item() == 0.0
+    loss.backward()
+    assert pred.grad is not None and float(pred.grad[1, :, features.Q].abs().sum()) == 0.0
+    # while the same targets on the robot sample do count
+    target2 = target.clone()
+    target2[0, :, features.Q] = 5.0
+    assert masked_l1(pred, target2, torch.zeros(2, 4, dtype=torch.bool), valid).item() > 0
