@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -19,10 +20,13 @@ from safetensors import safe_open
 from safetensors.torch import load_file, save_file
 
 from learning.act import ACT, ACTConfig, ConfigMismatchError
+from learning.dataset import VIEWS
 from learning.features import GRIPPER_FEATURES, POSE_FRAMES
 from learning.normalization import DatasetStats
 
 MODEL_FILE = "model.safetensors"
+#: A 4x4 pose [m] as nested tuples (rows).
+Pose = tuple[tuple[float, ...], ...]
 STATE_FILE = "train_state.safetensors"
 
 
@@ -59,16 +63,33 @@ class DataInfo:
     size (H, W) [px], whether joint actions existed, a typical start q [rad] (or None), the
     external camera's pose in the robot base frame during the recordings (4x4, or None), the
     frame of the TCP poses in states and actions and what the gripper entry holds
-    (learning.features; checkpoints from before they were recorded: ``base``, ``opening``)."""
+    (learning.features; checkpoints from before they were recorded: ``base``, ``opening``);
+    views and their camera poses (below)."""
 
     stats: DatasetStats
     rate_hz: float
     stored_hw: tuple[int, int]
     joint_actions: bool
     start_q: tuple[float, ...] | None = None
-    T_base_cam: tuple[tuple[float, ...], ...] | None = None
+    T_base_cam: Pose | None = None
     pose_frame: str = "base"
     gripper_feature: str = "opening"
+    #: The image streams the policy takes, in its order (checkpoints before: ego, ext).
+    views: tuple[str, ...] = VIEWS
+    #: Each view's camera pose in the robot base frame during the recordings (4x4), where
+    #: known (the egocentric view: the head's optical frame); deployment checks its cameras.
+    view_poses: Mapping[str, Pose] = field(default_factory=dict)
+
+    def view_pose(self, view: str) -> Pose | None:
+        """``view_poses[view]``; for ``ext`` in checkpoints before view poses, T_base_cam."""
+        if view in self.view_poses:
+            return self.view_poses[view]
+        return self.T_base_cam if view == "ext" else None
+
+
+def pose_tuple(T: Any) -> Pose:
+    """A 4x4 pose as nested tuples of floats (what DataInfo holds)."""
+    return tuple(tuple(float(v) for v in row) for row in T)
 
 
 def save_model(run: Path, model: ACT, data: DataInfo, step: int) -> None:
@@ -84,6 +105,8 @@ def save_model(run: Path, model: ACT, data: DataInfo, step: int) -> None:
         ),
         "pose_frame": data.pose_frame,
         "gripper_feature": data.gripper_feature,
+        "views": json.dumps(list(data.views)),
+        "view_poses": json.dumps({v: [list(r) for r in T] for v, T in data.view_poses.items()}),
         "step": str(step),
     }
     _atomic_save(dict(model.state_dict()), Path(run) / MODEL_FILE, meta)
@@ -134,6 +157,8 @@ def load_policy(run: Path, device: str | torch.device = "cpu") -> PolicyBundle:
             None if cam is None else tuple(tuple(float(v) for v in r) for r in cam),
             meta.get("pose_frame", "base"),
             meta.get("gripper_feature", "opening"),
+            tuple(str(v) for v in json.loads(meta.get("views", json.dumps(list(VIEWS))))),
+            {str(v): pose_tuple(T) for v, T in json.loads(meta.get("view_poses", "{}")).items()},
         )
     except KeyError as exc:
         raise CheckpointError(f"{run}: checkpoint metadata lacks {exc}") from None
@@ -141,6 +166,9 @@ def load_policy(run: Path, device: str | torch.device = "cpu") -> PolicyBundle:
         raise CheckpointError(f"{run}: unknown pose frame {data.pose_frame!r} in the metadata")
     if data.gripper_feature not in GRIPPER_FEATURES:
         raise CheckpointError(f"{run}: unknown gripper feature {data.gripper_feature!r}")
+    if len(data.views) != config.n_views:
+        raise ConfigMismatchError(f"{run}: views {list(data.views)} but the model takes "
+                                  f"{config.n_views}")  # fmt: skip
     if stats.state.dim != config.state_dim or stats.action.dim != config.action_dim:
         raise ConfigMismatchError(f"{run}: normalisation dims do not match the model config")
     return PolicyBundle(model.to(device).eval(), config, data, int(meta["step"]))

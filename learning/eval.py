@@ -4,6 +4,11 @@ Each rollout builds a fresh ``MockWorld`` in robot mode (seed = seed + i), moves
 typical start configuration of the training data (medoid), then runs the deployment control loop
 stepping the world in lockstep (inference synchronous, so results do not depend on CPU speed)
 until the task succeeds, the loop stops (safety gate, stale data) or ``max_time_s`` passes.
+
+The policy sees what a real deployment would: its ``ext`` view from the world's external camera,
+its egocentric view (``ego``, or a view recorded from a camera named ``HEAD_CAMERA``) from a
+camera fixed near the operator's typical head viewpoint (``mount = "head_fixed"``), as the
+paper mounts a D455 there; nobody wears a headset at deployment.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from hal.config import PRIMARY_CAMERA
 from hal.mock.camera import MockCamera
 from hal.mock.config import MockCameraConfig
 from hal.mock.headset import MockHeadset
@@ -25,7 +31,11 @@ from hal.mock.world_config import WorldConfig
 from learning.checkpoint import PolicyBundle, load_policy
 from learning.deploy.loop import DeployConfig
 from learning.deploy.runner import deploy_calibration
-from learning.deploy.session import camera_offset, make_loop
+from learning.deploy.session import camera_offset, make_loop, view_offsets
+from learning.deploy.sources import resolve_views
+
+#: The name of the camera fixed near the operator's head viewpoint in an evaluation.
+HEAD_CAMERA = "head_cam"
 
 log = logging.getLogger(__name__)
 
@@ -33,13 +43,15 @@ log = logging.getLogger(__name__)
 @dataclass(frozen=True)
 class Rollout:
     """One rollout: seed, success, time [s] (to success, or until it ended), why it ended, and
-    how far the world's external camera is from the training recordings' one [m, deg]."""
+    how far the world's external camera is from the training recordings' one [m, deg], and each
+    view's camera from the recordings' (view, m, deg; the egocentric view: from the head)."""
 
     seed: int
     success: bool
     time_s: float
     end: str
     camera_offset: tuple[float, float] | None = None
+    view_offsets: tuple[tuple[str, float, float], ...] = ()
 
 
 def run_rollout(
@@ -62,18 +74,26 @@ def run_rollout(
         WorldConfig(task=task, seed=seed, mode="robot", realtime=False, width=w, height=h,
                     reveal_calibration=calibrations is None)
     )
-    calib = deploy_calibration(None, world, calibrations)
     # The policy looks at images once per chunk and the environment is rebuilt every few ticks:
     # a 10 Hz camera (still fresher than the 200 ms watchdog) halves the rendering.
     camera = MockCamera(MockCameraConfig(fps=10.0), world=world)
+    head = MockCamera(MockCameraConfig(fps=10.0, serial="mock-head", mount="head_fixed"), world)
+    cameras = {HEAD_CAMERA: head}
+    views = resolve_views(bundle.data.views, {PRIMARY_CAMERA: camera, **cameras},
+                          {"ego": HEAD_CAMERA}, headset=False)  # fmt: skip
+    used = {c: cameras[c] for c in views.values() if c in cameras}
+    calib = deploy_calibration(None, world, calibrations, used)
     robot, headset = MockRobot(world=world), MockHeadset(world=world)
-    for d in (robot, camera, headset):
+    devices = (robot, camera, headset, *used.values())
+    for d in devices:
         d.connect()
     try:
         if bundle.data.start_q is not None:
             robot.move_j(np.asarray(bundle.data.start_q), speed=1.0)
         cam = camera_offset(bundle, calib)
         cam = None if cam is None else (round(cam[0], 4), round(cam[1], 2))
+        offsets = tuple((v, round(d, 4), round(a, 2))
+                        for v, (d, a) in view_offsets(bundle, calib, views).items())  # fmt: skip
         loop = make_loop(
             bundle,
             robot,
@@ -84,6 +104,8 @@ def run_rollout(
             c,
             environment_every=environment_every,
             actions=actions,
+            cameras=used,
+            views=views,
         )
         t0 = world.t_ns
         n = int(max_time_s / c.dt)
@@ -96,13 +118,14 @@ def run_rollout(
                     (world.t_ns - t0) / 1e9,
                     f"stopped: {r.stop.reason}: {r.stop.detail}",
                     cam,
+                    offsets,
                 )
             world.step(c.dt)
             if world.success():
-                return Rollout(seed, True, (world.t_ns - t0) / 1e9, "success", cam)
-        return Rollout(seed, False, max_time_s, "timeout", cam)
+                return Rollout(seed, True, (world.t_ns - t0) / 1e9, "success", cam, offsets)
+        return Rollout(seed, False, max_time_s, "timeout", cam, offsets)
     finally:
-        for d in (robot, camera, headset):
+        for d in devices:
             if d.is_connected:
                 d.disconnect()
 

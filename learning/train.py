@@ -35,6 +35,7 @@ from learning.checkpoint import (
     DataInfo,
     load_train_state,
     load_weights,
+    pose_tuple,
     read_config,
     save_model,
     save_train_state,
@@ -236,7 +237,14 @@ def train(opts: TrainOptions, progress: Progress | None = None) -> TrainResult:
         None if cam is None else tuple(tuple(float(v) for v in r) for r in cam),
         data.pose_frame,
         data.gripper_feature,
+        data.views,
+        {v: pose_tuple(T) for v, T in data.view_poses.items()},
     )
+    if c.n_views != len(data.views):  # the dataset's views decide (learning.dataset)
+        if opts.resume:
+            raise ConfigMismatchError(f"--resume: {out} has {c.n_views} views, {opts.dataset} "
+                                      f"has {list(data.views)}")  # fmt: skip
+        c = c.replace(n_views=len(data.views))
     if data.pose_frame == "camera" and cam is None:
         raise ConfigMismatchError(f"{opts.dataset}: poses in the camera frame but no camera pose")
     gen = torch.Generator().manual_seed(opts.seed + rank)

@@ -38,6 +38,13 @@ def _workspace(text: str) -> tuple[Vec3, Vec3]:
     return lo, hi
 
 
+def _view(text: str) -> tuple[str, str]:
+    view, sep, camera = text.partition("=")
+    if not sep or not view.strip() or not camera.strip():
+        raise argparse.ArgumentTypeError(f"not POLICY_VIEW=CAMERA, e.g. ego=head_cam: {text!r}")
+    return view.strip(), camera.strip()
+
+
 def run(args: argparse.Namespace) -> int:
     from learning.deploy.runner import DeploymentRun, DeployRequest
 
@@ -53,6 +60,7 @@ def run(args: argparse.Namespace) -> int:
         table_z=args.table_z,
         workspace=args.workspace,
         data_dir=data_dir(args.data_dir),
+        views=tuple(args.view),
     )
     outcome = DeploymentRun(request).run()
     emit(args, outcome.to_dict(), f"deploy: {outcome.text}")
@@ -97,6 +105,16 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         metavar="XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX",
         help="box in the robot base frame [m] every link must stay inside (default: none)",
+    )
+    p.add_argument(
+        "--view",
+        type=_view,
+        action="append",
+        default=[],
+        metavar="POLICY_VIEW=CAMERA",
+        help="the HAL camera that gives a policy view, e.g. ego=head_cam (repeatable; default: "
+        "[hal.views], a camera of the view's name, ext=camera, ego=headset); checked before "
+        "the arm is armed",
     )
     p.add_argument(
         "--no-home",

@@ -8,7 +8,8 @@ back to physical units. Any NaN or inf in an observation raises ObservationError
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -29,22 +30,45 @@ class ObservationError(ValueError):
 
 
 @dataclass(frozen=True)
+class ViewImage:
+    """One camera's image for a policy view: RGB (H, W, 3), its camera model, depth_m (H, W)
+    [m] aligned with it or None."""
+
+    image: NDArray[np.uint8]
+    view: View
+    depth_m: FloatArray | None = None
+
+
+@dataclass(frozen=True)
 class Observation:
     """One synchronous observation. t_ns: time of its oldest stream [ns]; images RGB (H, W, 3)
-    with their camera models; depth_m (H, W) [m] aligned with ``ext`` or None; gripper_command:
-    the binary gripper command in force (1 open, 0 closed; set by the control loop), None before
-    the first one (then the robot's reading decides)."""
+    with their camera models: ``ext`` the primary external camera (the safety gate's and the
+    pose frame's), ``ego`` the headset's (None when no policy view reads it), ``views`` the
+    images of further policy views by view name; depth_m (H, W) [m] aligned with ``ext`` or
+    None; gripper_command: the binary gripper command in force (1 open, 0 closed; set by the
+    control loop), None before the first one (then the robot's reading decides)."""
 
     t_ns: int
     ext: NDArray[np.uint8]
     ext_view: View
-    ego: NDArray[np.uint8]
-    ego_view: View
+    ego: NDArray[np.uint8] | None
+    ego_view: View | None
     robot: RobotState
     T_world_base: FloatArray
     T_tool0_tcp: FloatArray
     depth_m: FloatArray | None = None
     gripper_command: float | None = None
+    views: Mapping[str, ViewImage] = field(default_factory=dict)
+
+    def view_image(self, view: str) -> ViewImage:
+        """The image of policy view ``view``: ``views[view]``, else ``ext`` / ``ego``."""
+        if view in self.views:
+            return self.views[view]
+        if view == "ext":
+            return ViewImage(self.ext, self.ext_view, self.depth_m)
+        if view == "ego" and self.ego is not None and self.ego_view is not None:
+            return ViewImage(self.ego, self.ego_view)
+        raise ObservationError(f"the observation has no image for the policy view {view!r}")
 
 
 def gripper_state(obs: Observation, feature: str) -> float:
@@ -92,13 +116,13 @@ class PolicyRunner:
         self.model = bundle.model.to(self.device).eval()
 
     def processed_images(self, obs: Observation) -> NDArray[np.uint8]:
-        """(2, H, W, 3) ego and ext images ready for the model (view order of the dataset)."""
+        """(V, H, W, 3) images of the policy's views, ready for the model (the dataset's view
+        order, ``bundle.data.views``)."""
         scene = Scene(obs.T_world_base, obs.T_tool0_tcp, obs.robot.q, None, None, None, "robot")
         out = []
-        for img, view, depth in (
-            (obs.ego, obs.ego_view, None),
-            (obs.ext, obs.ext_view, obs.depth_m),
-        ):
+        for name in self.bundle.data.views:
+            vi = obs.view_image(name)
+            img, view, depth = vi.image, vi.view, vi.depth_m
             if img is None or img.ndim != 3 or img.shape[2] != 3:
                 raise ObservationError(
                     f"camera image must be (H, W, 3), got {getattr(img, 'shape', None)}"

@@ -21,7 +21,7 @@ import json
 import logging
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
@@ -30,8 +30,9 @@ from core.safety import SafetyConfig, SafetyDecision, SafetyReason, Vec3
 from learning.deploy.realtime import EndReason, RunSummary
 
 if TYPE_CHECKING:
-    from hal.base import HeadsetLink, RgbdCamera, RobotArm
+    from hal.base import Camera, Device, HeadsetLink, RgbdCamera, RobotArm
     from hal.mock.world import MockWorld
+    from hal.types import FloatArray
     from learning.checkpoint import PolicyBundle
     from learning.deploy.loop import ControlLoop, TickResult
     from learning.deploy.sources import DeployCalibration
@@ -51,7 +52,9 @@ class DeployRequest:
     corners [m] of a box in the base frame every link must stay inside (None: no box). Both are
     hard limits of the safety gate (``core.safety.SafetyConfig``). data_dir: the data folder
     whose current ``base_cam`` calibration places the camera when no file is given and no mock
-    world reveals its set-up (None: ``sessions.paths.data_dir``'s default)."""
+    world reveals its set-up (None: ``sessions.paths.data_dir``'s default). views: policy view
+    -> HAL camera name (``--view``), over the HAL file's ``[hal.views]`` and the defaults
+    (``learning.deploy.sources.resolve_views``); checked before anything connects or moves."""
 
     checkpoint: Path
     robot: str | None = None
@@ -64,6 +67,13 @@ class DeployRequest:
     table_z: float | None = 0.0
     workspace: tuple[Vec3, Vec3] | None = None
     data_dir: Path | None = None
+    views: tuple[tuple[str, str], ...] = ()
+
+    def __post_init__(self) -> None:
+        named = [v for v, _ in self.views]
+        twice = sorted({v for v in named if named.count(v) > 1})
+        if twice:
+            raise ValueError(f"--view: view(s) {', '.join(twice)} mapped more than once")
 
     def safety(self, dt: float) -> SafetyConfig:
         """The gate's limits for a loop of period dt [s]."""
@@ -140,11 +150,39 @@ class Deployment(Protocol):
         ...
 
 
-def deploy_calibration(path: Path | None, world: object | None,
-                       root: Path | None = None) -> DeployCalibration:  # fmt: skip
+def deploy_calibration(path: Path | None, world: object | None, root: Path | None = None,
+                       cameras: Mapping[str, Camera] | None = None) -> DeployCalibration:
     """Camera/robot placement: a recorded calibration JSON, else the mock world's revealed
     set-up, else the current ``base_cam`` calibration of the data folder ``root``
-    (``placement_from_calibrations``)."""
+    (``placement_from_calibrations``). cameras: further fixed cameras to place by name, each
+    by the mock world's truth when it reveals it, else by its own current ``base_cam``
+    calibration (CalibrationMissingError names a camera that has none)."""
+    import dataclasses
+
+    base = _primary_calibration(path, world, root)
+    placed = {n: _place_camera(n, c, base, world, root) for n, c in (cameras or {}).items()}
+    return dataclasses.replace(base, cameras=placed)
+
+
+def _place_camera(name: str, camera: Camera, base: DeployCalibration, world: object | None,
+                  root: Path | None) -> FloatArray:  # fmt: skip
+    """A further camera's optical frame in the deployment's world frame (see above)."""
+    import numpy as np
+
+    from hal.mock.camera import MockCamera
+    from hal.mock.world import MockWorld
+    from sessions.paths import data_dir
+
+    if isinstance(world, MockWorld) and world.revealed is not None:
+        if not isinstance(camera, MockCamera):
+            raise ValueError(f"camera {name!r} is not in the mock world: give it a calibration")
+        return camera.T_world_cam
+    T_base_cam = placement_from_calibrations(data_dir(root), name).T_world_cam
+    return np.asarray(base.T_world_base @ T_base_cam, np.float64)
+
+
+def _primary_calibration(path: Path | None, world: object | None,
+                         root: Path | None) -> DeployCalibration:  # fmt: skip
     import numpy as np
 
     from hal.mock.world import MockWorld
@@ -195,6 +233,15 @@ class DeployDevices:
     headset: HeadsetLink
     world: MockWorld | None
     simulated: bool
+    cameras: Mapping[str, Camera] = field(default_factory=dict)
+    views: Mapping[str, str] = field(default_factory=dict)
+
+    def view_map(self, policy_views: tuple[str, ...],
+                 requested: Mapping[str, str]) -> dict[str, str]:  # fmt: skip
+        """Each policy view's camera (``sources.resolve_views`` over ``[hal.views]``)."""
+        from learning.deploy.sources import resolve_views
+
+        return resolve_views(policy_views, self.cameras, self.views, requested)
 
 
 def build_deploy_devices(request: DeployRequest) -> DeployDevices:
@@ -215,7 +262,7 @@ def build_deploy_devices(request: DeployRequest) -> DeployDevices:
     d = build_devices(hal)
     if d.robot is None or d.camera is None:
         raise ValueError(f"{hal.source}: a deployment needs [hal.robot] and [hal.camera]")
-    return DeployDevices(d.robot, d.camera, d.headset, d.world, simulated)
+    return DeployDevices(d.robot, d.camera, d.headset, d.world, simulated, d.cameras, hal.views)
 
 
 @dataclass
@@ -247,15 +294,18 @@ class DeploymentRun:
 
         bundle = load_policy(self.request.checkpoint)
         devices = build_deploy_devices(self.request)
+        views = devices.view_map(bundle.data.views, dict(self.request.views))
         world = devices.world
         if world is not None and world.config.realtime:
             world.start()
-        connected: list[RobotArm | RgbdCamera | HeadsetLink] = []
+        used = {c: devices.cameras[c] for c in views.values() if c in devices.cameras}
+        extra = [c for c in used.values() if c is not devices.camera]
+        connected: list[Device] = []
         try:
-            for d in (devices.robot, devices.camera, devices.headset):
+            for d in (devices.robot, devices.camera, devices.headset, *extra):
                 d.connect()
                 connected.append(d)
-            summary = self._drive(bundle, devices)
+            summary = self._drive(bundle, devices, views, used)
         finally:
             for d in reversed(connected):
                 d.disconnect()
@@ -263,7 +313,8 @@ class DeploymentRun:
                 world.stop()
         return DeployOutcome(summary, tuple(self._refusals), devices.simulated)
 
-    def _drive(self, bundle: PolicyBundle, devices: DeployDevices) -> RunSummary:
+    def _drive(self, bundle: PolicyBundle, devices: DeployDevices, views: Mapping[str, str],
+               cameras: Mapping[str, Camera]) -> RunSummary:  # fmt: skip
         import numpy as np
 
         from learning.deploy.loop import DeployConfig
@@ -276,11 +327,12 @@ class DeploymentRun:
         if r.home and bundle.data.start_q is not None:
             devices.robot.move_j(np.asarray(bundle.data.start_q), speed=0.5)
         config = DeployConfig(ensemble_m=r.ensemble_m, synchronous=world is not None)
-        calibration = deploy_calibration(r.calibration, devices.world, r.data_dir)
+        extra = {n: c for n, c in cameras.items() if c is not devices.camera}
+        calibration = deploy_calibration(r.calibration, devices.world, r.data_dir, extra)
         gate = make_gate(r.safety(config.dt), on_refusal=self._on_refusal)
         loop = self._loop = make_loop(
             bundle, devices.robot, devices.camera, devices.headset, calibration, clock, config,
-            gate, actions=r.actions,
+            gate, actions=r.actions, cameras=cameras, views=views,
         )  # fmt: skip
         if self._stop.is_set():
             loop.request_stop()

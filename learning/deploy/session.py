@@ -3,19 +3,20 @@
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 
 import numpy as np
 from numpy.typing import NDArray
 
 from core.collision import RobotCollision
 from core.safety import SafetyConfig, SafetyDecision, SafetyGate
-from hal.base import HeadsetLink, RgbdCamera, RobotArm
+from hal.base import Camera, HeadsetLink, RgbdCamera, RobotArm
+from hal.config import PRIMARY_CAMERA
 from learning.checkpoint import PolicyBundle
 from learning.deploy.environment import EnvironmentUpdater
 from learning.deploy.loop import ControlLoop, DeployConfig
 from learning.deploy.policy import Observation, PolicyRunner
-from learning.deploy.sources import DeployCalibration, HalSource
+from learning.deploy.sources import HEADSET, DeployCalibration, HalSource, resolve_views
 from learning.deploy.targets import joint_targets, pose_targets
 
 FloatArray = NDArray[np.float64]
@@ -40,11 +41,45 @@ def camera_offset(
     made with another calibration or scene) is the first thing to rule out when it fails."""
     if bundle.data.T_base_cam is None:
         return None
-    trained = np.asarray(bundle.data.T_base_cam, np.float64)
     live = np.linalg.inv(calibration.T_world_base) @ calibration.T_world_cam
+    return _offset(np.asarray(bundle.data.T_base_cam, np.float64), live)
+
+
+def _offset(trained: FloatArray, live: FloatArray) -> tuple[float, float]:
+    """(distance [m], rotation angle [deg]) between two 4x4 poses."""
     dist = float(np.linalg.norm(live[:3, 3] - trained[:3, 3]))
     cos = (np.trace(trained[:3, :3].T @ live[:3, :3]) - 1.0) / 2.0
     return dist, float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+
+
+def view_offsets(bundle: PolicyBundle, calibration: DeployCalibration,
+                 views: Mapping[str, str]) -> dict[str, tuple[float, float]]:  # fmt: skip
+    """For each policy view read from a fixed camera (``views``: view -> camera name): how far
+    its calibrated pose is from where the recordings had that view's camera, both relative to
+    the robot base [m, deg]; for the egocentric view that is the operator's head (its optical
+    frame), so a fixed egocentric camera is checked against the head poses it stands in for.
+    Views the checkpoint has no pose for, or read from the headset (it moves), are absent."""
+    out = {}
+    for view, cam in views.items():
+        trained = bundle.data.view_pose(view)
+        live = None if cam == HEADSET else calibration.T_base_camera(cam)
+        if trained is not None and live is not None:
+            out[view] = _offset(np.asarray(trained, np.float64), live)
+    return out
+
+
+def check_views(bundle: PolicyBundle, calibration: DeployCalibration,
+                views: Mapping[str, str]) -> dict[str, tuple[float, float]]:  # fmt: skip
+    """``view_offsets``, logging a warning for each view beyond CAMERA_TOLERANCE."""
+    offsets = view_offsets(bundle, calibration, views)
+    for view, (dist, angle) in offsets.items():
+        if dist > CAMERA_TOLERANCE[0] or angle > CAMERA_TOLERANCE[1]:
+            log.warning(
+                "view %r (camera %r) is %.2f m / %.0f deg from where the training recordings "
+                "had it (relative to the robot base): the policy sees an unfamiliar viewpoint",
+                view, views[view], dist, angle,
+            )  # fmt: skip
+    return offsets
 
 
 def check_camera(
@@ -79,21 +114,30 @@ def make_loop(
     gate: SafetyGate | None = None,
     environment_every: int = 5,
     actions: str = "auto",
+    cameras: Mapping[str, Camera] | None = None,
+    views: Mapping[str, str] | None = None,
 ) -> ControlLoop:
     """The control loop of ``bundle`` on these devices (connected by the caller).
 
     actions: ``joint`` (the joint actions), ``pose`` (TCP poses through IK, nearest solution) or
-    ``auto`` (joint when the training data had joint actions).
+    ``auto`` (joint when the training data had joint actions). cameras: the cameras by name;
+    views: each policy view's camera (``sources.resolve_views``; None: resolved from
+    ``cameras`` by the defaults).
     """
     if actions not in ACTION_SPACES:
         raise ValueError(f"actions must be one of {ACTION_SPACES}, got {actions!r}")
     if actions == "joint" and not bundle.data.joint_actions:
         raise ValueError("this policy was trained without joint actions; use actions='pose'")
     c = config or DeployConfig()
-    check_camera(bundle, calibration)
+    all_cameras = {**(cameras or {}), PRIMARY_CAMERA: camera}
+    if views is None:
+        views = resolve_views(bundle.data.views, all_cameras, headset=headset is not None)
+    if "ext" not in views:  # the primary camera's own check, whatever view it gives
+        check_camera(bundle, calibration)
+    check_views(bundle, calibration, views)
     runner = PolicyRunner(bundle)
     gate = gate or make_gate(SafetyConfig(dt=c.dt))
-    source = HalSource(robot, camera, headset, calibration, c.stale_s)
+    source = HalSource(robot, camera, headset, calibration, c.stale_s, all_cameras, views)
     observers = (EnvironmentUpdater(gate, environment_every),) if environment_every > 0 else ()
     use_joints = actions == "joint" or (actions == "auto" and bundle.data.joint_actions)
     frame = bundle.data.pose_frame
