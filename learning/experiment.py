@@ -147,6 +147,8 @@ def _record(spec: ExperimentSpec, modality: str, offset: int, store_dir: Path,
     """The recording set's state, recording the demos it still lacks one at a time."""
     name = f"{spec.task}-{modality}-s{spec.seed}-n{spec.demos}"
     state = StageFile(spec.work / "recordings" / f"{name}.json")
+    if state.data.get("recorded"):
+        return state.data
     eps: list[dict[str, Any]] = state.data.setdefault("episodes", [])
     first = spec.record_seed(offset)
     for i in range(len(eps), spec.demos):
