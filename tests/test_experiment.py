@@ -26,7 +26,7 @@ def test_recording_and_evaluation_seeds_are_disjoint(tmp_path):
         ExperimentSpec("pickplace", 2, 0, 1, tmp_path, data=("vr",))
 
 
-class Interrupted(RuntimeError):
+class StageInterruptedError(RuntimeError):
     pass
 
 
@@ -37,7 +37,7 @@ def test_an_interrupted_cell_continues_without_recomputing_finished_stages(tmp_p
         def wrapper(*a, **k):
             calls[name] += 1
             if fail:
-                raise Interrupted(name)
+                raise StageInterruptedError(name)
             return fn(*a, **k)
         return wrapper
 
@@ -50,7 +50,7 @@ def test_an_interrupted_cell_continues_without_recomputing_finished_stages(tmp_p
     monkeypatch.setattr(experiment, "run_rollout", counted("rollout", real["run_rollout"]))
     spec = ExperimentSpec("pickplace", demos=2, seed=0, rollouts=1, work=tmp_path, steps=3,
                           data=("robot",), max_time_s=1.0)  # fmt: skip
-    with pytest.raises(Interrupted):
+    with pytest.raises(StageInterruptedError):
         run_cell(spec, "robot")
     assert calls == {"record": 2, "process": 1, "train": 1, "rollout": 0}
     cell = next((tmp_path / "cells").iterdir())
