@@ -136,7 +136,7 @@ def test_uvc_reads_a_video_file_stamped_on_arrival(tmp_path: Path) -> None:
 def test_uvc_video_file_loops_and_old_frames_time_out(tmp_path: Path) -> None:
     path = _video(tmp_path / "clip.avi", fps=200.0)
     with UvcCamera(UvcConfig(source=str(path), loop=True)) as cam:
-        numbers = set()
+        numbers: set[int] = set()
         deadline = time.monotonic() + 5.0
         while len(numbers) < N_VIDEO + 3 and time.monotonic() < deadline:
             numbers.add(cam.read_latest(0.5).frame_number)
@@ -206,7 +206,7 @@ playback_file = "{b}"
         cam = ep.cameras["top"]
         assert cam.color.shape == (n, H, W, 3) and cam.depth is not None
         assert cam.intrinsics == K and cam.depth_scale == pytest.approx(0.001)
-        np.testing.assert_allclose(cam.T_world_cam, T_world_top, atol=1e-9)
+        assert cam.T_world_cam is not None and np.abs(cam.T_world_cam - T_world_top).max() < 1e-9
         assert (cam.depth == 900).all()
         assert ep.ext_color is not None and ep.ext_color[..., 0].mean() > 150  # red scene
         assert cam.color[..., 2].mean() > 150  # blue scene
