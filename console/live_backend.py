@@ -148,6 +148,8 @@ def live_status(st: SessionStatus, *, camera_fps: float, robot_status: str,
         achieved_rate_hz=None if rec is None else rec.achieved_rate_hz,
         missed_steps=0 if rec is None else rec.missed_steps,
         task=task, base_yaw=0.0 if T_wb is None else yaw_of(T_wb),
+        calibration=st.calibration_text, environment_off=st.environment_off,
+        calibration_alert=st.calibration is None or st.drift is not None,
         base_xyz=(0.0, 0.0, 0.0) if T_wb is None else (float(T_wb[0, 3]), float(T_wb[1, 3]),
                                                        float(T_wb[2, 3])),
     )  # fmt: skip

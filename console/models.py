@@ -31,7 +31,10 @@ class LinkHealth:
 class LiveStatus:
     """One frame of the live view: the session's latest feasibility result and device health.
     While recording: elapsed_s [s], achieved_rate_hz (grid samples per second of unpaused
-    recording, None before a second of it) and missed_steps (grid steps with no sample)."""
+    recording, None before a second of it) and missed_steps (grid steps with no sample).
+    calibration: where the camera pose comes from, in one line ("calibration: touch 1.8 mm, 2 h
+    ago"); calibration_alert: it is missing or drifted; environment_off: why the depth
+    collision check is off (None: on)."""
 
     state: str = "tracking"
     reason: str | None = None
@@ -53,6 +56,9 @@ class LiveStatus:
     base_xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
     base_yaw: float = 0.0
     task: str = ""
+    calibration: str = ""
+    calibration_alert: bool = False
+    environment_off: str | None = None
 
 
 @dataclass(frozen=True, slots=True)

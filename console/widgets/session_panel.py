@@ -1,5 +1,6 @@
 """Recording state (and, while recording, its achieved rate and missed steps), link health,
-camera, robot and base calibration, one line each."""
+camera, robot, base, and the camera calibration (with why the collision check is off, when it
+is), one line each."""
 
 from __future__ import annotations
 
@@ -38,6 +39,17 @@ def link_line(s: LiveStatus) -> Text:
     return line.append("STALE" if link.stale else "ok", style="bold red" if link.stale else "green")
 
 
+def calibration_line(s: LiveStatus) -> Text:
+    """Where the camera pose comes from, red when missing or drifted; and, when the depth
+    collision check is off, why (episodes recorded now carry that in their metadata)."""
+    text = s.calibration.removeprefix("calibration: ")
+    line = Text(f"calib    {text}", style="bold red" if s.calibration_alert else "",
+                no_wrap=True, overflow="ellipsis")  # fmt: skip
+    if s.environment_off is not None:
+        line.append(f"\ncollide  OFF: {s.environment_off}", style="bold yellow")
+    return line
+
+
 def base_line(s: LiveStatus) -> Text:
     x, y, z = s.base_xyz
     return Text(f"base     {x:+.2f} {y:+.2f} {z:+.2f} m {math.degrees(s.base_yaw):+.0f}°")
@@ -48,6 +60,16 @@ class SessionPanel(StatusView):
 
     DEFAULT_CSS = "SessionPanel { height: auto; }"
 
+    @staticmethod
+    def line_count(s: LiveStatus) -> int:
+        """Lines ``render`` draws for ``s`` (the panel's height follows it)."""
+        return 5 + s.recording + bool(s.calibration) + (s.environment_off is not None)
+
+    def watch_status(self, old: LiveStatus, new: LiveStatus) -> None:
+        """Re-lay out only when the panel gains or loses a line (a repaint otherwise)."""
+        if self.line_count(old) != self.line_count(new):
+            self.refresh(layout=True)
+
     def render(self) -> Group:
         s = self.status
         return Group(
@@ -57,4 +79,5 @@ class SessionPanel(StatusView):
             Text(f"camera   {s.camera_fps:4.1f} fps"),
             Text(f"robot    {s.robot_status}"),
             base_line(s),
+            *([calibration_line(s)] if s.calibration else []),
         )
