@@ -29,7 +29,7 @@ from collections.abc import Callable, Sequence
 import torch
 
 from learning.act import ACT, preset
-from learning.act.speed import REFERENCE, Speed, autocast, resolve_precision
+from learning.act.speed import REFERENCE, Speed, autocast, for_device
 from learning.train import _optimizer, pick_device
 
 
@@ -51,7 +51,7 @@ def rows(device: torch.device, compile_: bool) -> dict[str, Speed]:
         "fused_attention": dataclasses.replace(REFERENCE, fused_attention=True),
         "channels_last": dataclasses.replace(REFERENCE, channels_last=True),
         "bf16": dataclasses.replace(REFERENCE, precision="bf16"),
-        "default": Speed(precision=resolve_precision("auto", device)),
+        "default": for_device(device),
     }
     if compile_:
         out["compile"] = dataclasses.replace(out["default"], compile=True)

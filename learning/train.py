@@ -28,7 +28,7 @@ import torch
 import torch.distributed as dist
 
 from learning.act import ACT, ACTConfig, ConfigMismatchError, act_loss
-from learning.act.speed import Speed, autocast, resolve_precision, to_device
+from learning.act.speed import autocast, for_device, to_device
 from learning.augment import color_jitter
 from learning.checkpoint import (
     STATE_FILE,
@@ -249,7 +249,7 @@ def train(opts: TrainOptions, progress: Progress | None = None) -> TrainResult:
         raise ConfigMismatchError(f"{opts.dataset}: poses in the camera frame but no camera pose")
     gen = torch.Generator().manual_seed(opts.seed + rank)
     torch.manual_seed(opts.seed)
-    speed = Speed(precision=resolve_precision(opts.precision, device), compile=opts.compile)
+    speed = for_device(device, opts.precision, opts.compile)
     model = ACT(c, speed).to(device)
     optimizer = _optimizer(model, c)
     start = 0

@@ -11,7 +11,14 @@ import torch
 from torch import nn
 
 from learning.act import ACT, preset
-from learning.act.speed import REFERENCE, Speed, autocast, cpu_has_bf16, resolve_precision
+from learning.act.speed import (
+    REFERENCE,
+    Speed,
+    autocast,
+    cpu_has_bf16,
+    for_device,
+    resolve_precision,
+)
 from learning.act.transformer import Attention
 
 torch.set_num_threads(1)
@@ -23,7 +30,7 @@ TINY = preset("cpu").replace(
 LEVERS = {
     "fused_attention": dataclasses.replace(REFERENCE, fused_attention=True),
     "channels_last": dataclasses.replace(REFERENCE, channels_last=True),
-    "all": Speed(),
+    "all": Speed(channels_last=True),
 }
 
 
@@ -123,6 +130,12 @@ def test_bf16_autocast_keeps_the_l1_of_a_fixed_batch_within_one_percent() -> Non
         l1_bf16 = model.loss(**b).l1.item()
     assert l1_bf16 != l1  # it did run in bfloat16
     assert abs(l1_bf16 - l1) <= 0.01 * abs(l1)
+
+
+def test_training_levers_per_device() -> None:
+    cuda, cpu = for_device(torch.device("cuda")), for_device(torch.device("cpu"), "fp32", True)
+    assert cuda == Speed(fused_attention=True, channels_last=True, precision="bf16")
+    assert cpu == Speed(fused_attention=True, channels_last=False, precision="fp32", compile=True)
 
 
 def test_precision_auto_uses_bf16_on_cuda_and_on_cpus_with_native_bf16(tmp_path) -> None:

@@ -4,7 +4,7 @@ Each lever leaves the function the model computes unchanged (the precision lever
 within bfloat16's rounding; tests hold the L1 of a fixed batch within 1 % of float32):
 
 - ``fused_attention``: ``scaled_dot_product_attention`` instead of an explicit softmax(QK^T)V.
-- ``channels_last``: backbone weights and images in NHWC memory layout (oneDNN's native layout
+- ``channels_last``: convolution weights and images in NHWC memory layout (oneDNN's layout
   for convolutions on a CPU; the tensor cores' on a GPU).
 - ``precision``: ``bf16`` runs the forward pass under bfloat16 autocast (weights, optimiser and
   loss stay float32); ``fp32`` does not.
@@ -32,7 +32,7 @@ class Speed:
     turns ``auto`` into one of them for a device)."""
 
     fused_attention: bool = True
-    channels_last: bool = True
+    channels_last: bool = False
     precision: str = "fp32"
     compile: bool = False
 
@@ -41,7 +41,7 @@ class Speed:
             raise ValueError(f"Speed.precision must be fp32 or bf16, got {self.precision!r}")
 
 
-#: What ``ACT`` runs with unless told otherwise (bf16 is chosen per device by the caller).
+#: What ``ACT`` runs with unless told otherwise (``for_device`` picks per device).
 DEFAULT_SPEED = Speed()
 
 #: Every lever off: the reference the benchmark compares against.
@@ -70,6 +70,17 @@ def resolve_precision(precision: str, device: torch.device) -> str:
     if device.type == "cuda" or (device.type == "cpu" and cpu_has_bf16()):
         return "bf16"
     return "fp32"
+
+
+def for_device(device: torch.device, precision: str = "auto", compile: bool = False) -> Speed:
+    """The levers ``armimic train`` uses on ``device``: fused attention; channels-last on CUDA
+    only (on this project's AVX2 CPU it measured no faster, see docs/learning.md); precision as
+    ``resolve_precision``; ``compile`` as asked."""
+    return Speed(
+        channels_last=device.type == "cuda",
+        precision=resolve_precision(precision, device),
+        compile=compile,
+    )
 
 
 def autocast(speed: Speed, device: torch.device) -> contextlib.AbstractContextManager[object]:
