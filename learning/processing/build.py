@@ -16,6 +16,7 @@ from learning.dataset import VIEWS, DatasetError, Episode, write_dataset
 from learning.processing.episode import process_episode
 from learning.processing.masks import Segmenter
 from sessions.align import episode_views, read_aligned
+from sessions.errors import AlignmentError
 from sessions.store import EpisodeRecord, EpisodeStore
 
 #: Size the processed images are stored at (H, W) [px]; training resizes to its preset's size.
@@ -90,10 +91,17 @@ def _processed(
                 raise DatasetError(f"episode {eid}: {exc}") from exc
 
 
+def _views_of(eid: str, path: Path) -> list[str]:
+    try:
+        return episode_views(path)
+    except AlignmentError as exc:
+        raise DatasetError(f"episode {eid}: {exc}") from exc
+
+
 def shared_views(jobs: list[tuple[str, Path]]) -> tuple[str, ...]:
     """The image streams every episode file holds: ``ego`` and ``ext`` first (the order of
     datasets made before views were data), then further cameras by name."""
-    held = [set(episode_views(path)) for _, path in jobs]
+    held = [set(_views_of(eid, path)) for eid, path in jobs]
     common = set.intersection(*held) if held else set()
     return (*[v for v in VIEWS if v in common], *sorted(common - set(VIEWS)))
 
@@ -109,7 +117,7 @@ def check_views(jobs: list[tuple[str, Path]], views: Sequence[str] | None) -> tu
     if not views or len(set(views)) != len(views):
         raise DatasetError(f"--views: give each view once, got {list(views)}")
     for eid, path in jobs:
-        held = episode_views(path)
+        held = _views_of(eid, path)
         missing = [v for v in views if v not in held]
         if missing:
             raise DatasetError(f"episode {eid}: missing image stream(s) {missing}; it has "
