@@ -5,7 +5,7 @@ limits, would move a joint faster than its speed limit over one control period, 
 configuration by more than the arm can move in ``lag_ticks`` periods at that limit, reaches below
 the table plane or out of the workspace box (hard limits, base frame), puts the robot in
 self-collision, or collides with the live environment (the depth cloud minus what the camera sees
-of the robot, see ``learning.deploy.environment``). The caller stops the robot on a refusal;
+of the robot, see ``sessions.robot_environment``). The caller stops the robot on a refusal;
 :class:`SafetyGate` keeps a log of every refusal with its reason.
 """
 

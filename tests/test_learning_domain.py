@@ -14,6 +14,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from core.camera import View
 from core.robot import DEFAULT_TCP, Q_HOME
 from learning import features
 from learning.checkpoint import DataInfo
@@ -28,7 +29,6 @@ from learning.dataset import (
 from learning.deploy.session import CAMERA_TOLERANCE, camera_offset, check_camera
 from learning.deploy.sources import DeployCalibration
 from learning.normalization import DatasetStats, Normalizer
-from learning.processing.camera import View
 from learning.processing.frame import Scene, process_image, process_image_variants
 from learning.processing.redline import RED
 from learning.synthetic import synthetic_episode

@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from core.camera import View, project, robot_mask
 from core.kinematics import fk, joint_frames
 from core.robot import DEFAULT_TCP, Q_HOME
 from learning import features
 from learning.dataset import ChunkDataset, DatasetError, chunk_at, read_stats, write_dataset
 from learning.normalization import STD_FLOOR, Normalizer
-from learning.processing.camera import View, project
 from learning.processing.frame import Scene, process_image
 from learning.processing.geometry import (
     human_red_line,
@@ -18,7 +18,7 @@ from learning.processing.geometry import (
     robot_red_line,
     shoulder_from_head,
 )
-from learning.processing.masks import GeometricSegmenter, robot_mask
+from learning.processing.masks import GeometricSegmenter
 from learning.processing.redline import RED
 from learning.synthetic import synthetic_episode
 

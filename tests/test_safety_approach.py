@@ -27,10 +27,10 @@ from hal.mock.scene import Clutter
 from hal.mock.world import MockWorld
 from hal.mock.world_config import WorldConfig
 from hal.types import RgbdFrame
-from learning.deploy.environment import SceneMemory, deployment_environment, holds_object
 from learning.deploy.policy import Observation
 from learning.deploy.session import EnvironmentUpdater, make_gate
 from learning.processing.views import view_from_intrinsics
+from sessions.robot_environment import SceneMemory, holds_object, robot_environment
 
 DT = 0.04  # 25 Hz
 EVERY = 5  # cloud rebuilt every 5 ticks (make_loop's default)
@@ -250,7 +250,7 @@ def test_the_robot_leaves_the_cloud_and_the_table_just_below_its_fingers_stays()
     rig = make_rig()
     xy = rig.to_base((-0.10, -0.06, 0.0))
     q = rig.place(pose(np.array([xy[0], xy[1], TIP_BELOW_TCP + 0.008])))
-    env = deployment_environment(rig.observe(), SceneMemory())
+    env = robot_environment(rig.observe(), SceneMemory())
     clearance, hit = env.query(q, 0.0)
     assert not hit, clearance
     p0, p1, r = capsules_in_base(q)

@@ -15,11 +15,11 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
+from core.camera import View
 from hal.types import RobotState
 from learning import features
 from learning.checkpoint import PolicyBundle
 from learning.dataset import jpeg_roundtrip, resize_for_model
-from learning.processing.camera import View
 from learning.processing.frame import Scene, process_image
 
 FloatArray = NDArray[np.float64]

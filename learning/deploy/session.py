@@ -13,11 +13,11 @@ from core.safety import SafetyConfig, SafetyDecision, SafetyGate
 from hal.base import Camera, HeadsetLink, RgbdCamera, RobotArm
 from hal.config import PRIMARY_CAMERA
 from learning.checkpoint import PolicyBundle
-from learning.deploy.environment import EnvironmentUpdater
 from learning.deploy.loop import ControlLoop, DeployConfig
 from learning.deploy.policy import Observation, PolicyRunner
 from learning.deploy.sources import HEADSET, DeployCalibration, HalSource, resolve_views
 from learning.deploy.targets import joint_targets, pose_targets
+from sessions.robot_environment import EnvironmentUpdater
 
 FloatArray = NDArray[np.float64]
 log = logging.getLogger(__name__)

@@ -18,13 +18,13 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from core.camera import View
 from core.robot import DEFAULT_TCP
 from hal.base import Camera, HeadsetLink, RgbdCamera, RobotArm
 from hal.config import PRIMARY_CAMERA
 from hal.quest.camera import HeadsetCamera
 from hal.types import RgbdFrame
 from learning.deploy.policy import Observation, ObservationError, ViewImage
-from learning.processing.camera import View
 from learning.processing.views import ego_view, view_from_intrinsics
 
 FloatArray = NDArray[np.float64]

@@ -14,10 +14,10 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from core.camera import View
 from core.robot import QD_MAX
 from learning import features
 from learning.dataset import VIEWS, DatasetError, Episode, alt_view
-from learning.processing.camera import View
 from learning.processing.frame import ProcessedImage, Scene, process_image_variants
 from learning.processing.masks import Segmenter
 from learning.processing.views import T_HEAD_OPTICAL, ego_view, view_from_intrinsics

@@ -13,14 +13,14 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from learning.processing.camera import View
+from core.camera import View, robot_mask
 from learning.processing.geometry import (
     hand_arm_capsules,
     human_red_line,
     robot_capsules,
     robot_red_line,
 )
-from learning.processing.masks import GeometricSegmenter, Segmenter, robot_mask
+from learning.processing.masks import GeometricSegmenter, Segmenter
 from learning.processing.redline import draw_red_line
 
 FloatArray = NDArray[np.float64]

@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from learning.processing.camera import View, project
+from core.camera import View, project
 
 FloatArray = NDArray[np.float64]
 

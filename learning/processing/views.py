@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from core.camera import View
 from hal.types import CameraIntrinsics
-from learning.processing.camera import View
 
 FloatArray = NDArray[np.float64]
 

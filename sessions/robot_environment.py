@@ -1,14 +1,17 @@
-"""The deployment gate's environment: the depth cloud minus what the camera sees of the robot.
+"""The safety gate's environment: the depth cloud minus what the camera sees of the robot.
 
-An earlier version dropped every point within the robot's capsules + 3 cm at the measured q: an
-arm approaching a table or a box by less than that per cloud rebuild cut the obstacle out with
-its own body and never saw it (issue 14). Now, per depth frame of the fixed external camera:
+Used wherever commands drive a real arm through ``core.safety.SafetyGate``: deployment
+(``learning.deploy``, rebuilt every few control ticks) and teleoperation (``sessions.live``, per
+external camera frame). An earlier version dropped every point within the robot's capsules + 3 cm
+at the measured q: an arm approaching a table or a box by less than that per cloud rebuild cut
+the obstacle out with its own body and never saw it (issue 14). Now, per depth frame of the fixed
+external camera:
 
 - **The robot is removed by its image.** A pixel shows the robot when it lies in the robot's
-  rendered image at the measured q (``learning.processing.masks.robot_mask``, fingers at their
-  measured opening) with its point within ``SELF_MARGIN_M`` of the robot's surface (depth noise),
-  or in a band of ``SELF_DILATE_RAD`` around that image (calibration error, a frame a little older
-  than the joint reading) within ``SELF_BAND_M`` of it.
+  rendered image at the measured q (``core.camera.robot_mask``, fingers at their measured
+  opening) with its point within ``SELF_MARGIN_M`` of the robot's surface (depth noise), or in a
+  band of ``SELF_DILATE_RAD`` around that image (calibration error, a frame a little older than
+  the joint reading) within ``SELF_BAND_M`` of it.
 - **What the robot hides is remembered.** Each pixel keeps the last depth it showed that was
   farther than ``LEARN_MARGIN_M`` from the robot, not between the fingers and not a hole
   (:class:`SceneMemory`). Robot pixels
@@ -22,28 +25,29 @@ its own body and never saw it (issue 14). Now, per depth frame of the fixed exte
   the grip. Both are dropped at the measured q, so the object and the fingers' contact with it are
   no obstacles. Anything wider than the open fingers still meets the finger capsules (modelled
   fully open) outside that region, so the cloud is queried with no grasp zone.
+- **The operator can be excluded.** A teleoperation session drops the points within the tracked
+  hand and forearm's capsules (``exclude``), as a ``robot`` session does for its virtual arm.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
+from core.camera import Capsule, View, capsule_depth, dilate, pixel_rays, robot_mask
 from core.environment import Environment, capsules_in_base
 from core.geometry import point_segment_distance
 from core.kinematics import joint_frames
 from core.robot import GRIPPER
 from core.safety import SafetyGate
 from hal.types import RobotState
-from learning.deploy.policy import Observation
-from learning.processing.camera import View, pixel_rays
-from learning.processing.masks import capsule_depth, dilate, robot_mask
 
 FloatArray = NDArray[np.float64]
-Capsule = tuple[FloatArray, FloatArray, float]
 
 #: A pixel in the robot's image is the robot when its point lies within this of the robot's
 #: surface [m]: depth noise (the D435 model's sigma is 5 mm at 1.1 m) and calibration error.
@@ -196,10 +200,26 @@ class SceneMemory:
         return out
 
 
-def deployment_environment(obs: Observation, memory: SceneMemory,
-                           voxel: float = 0.01) -> Environment:  # fmt: skip
+class DepthObservation(Protocol):
+    """What the environment is built from (``learning.deploy.policy.Observation`` is one):
+    depth_m (H, W) [m, 0 = no return] aligned with the external camera ``ext_view`` (world
+    frame), the robot's measured state and T_world_base (4x4 [m])."""
+
+    @property
+    def depth_m(self) -> FloatArray | None: ...
+    @property
+    def ext_view(self) -> View: ...
+    @property
+    def robot(self) -> RobotState: ...
+    @property
+    def T_world_base(self) -> FloatArray: ...
+
+
+def robot_environment(obs: DepthObservation, memory: SceneMemory, voxel: float = 0.01,
+                      exclude: Sequence[Capsule] = ()) -> Environment:  # fmt: skip
     """The obstacles of ``obs``'s depth frame in the robot base frame (module docstring),
-    queried with no grasp zone. memory: the camera's scene memory, updated."""
+    queried with no grasp zone. memory: the camera's scene memory, updated; voxel: cloud voxel
+    [m]; exclude: capsules (p0, p1, radius) [m, base] whose points are dropped (the operator)."""
     if obs.depth_m is None:
         raise ValueError("the observation has no depth image")
     depth = np.asarray(obs.depth_m, dtype=np.float64)
@@ -211,13 +231,14 @@ def deployment_environment(obs: Observation, memory: SceneMemory,
     capsules = [(a, b, float(rad)) for a, b, rad in zip(p0, p1, r, strict=True)]
     T_base_cam = np.linalg.inv(obs.T_world_base) @ obs.ext_view.T_world_cam
     fused = memory.fuse(depth, view, T_base_cam, capsules, gripper)
-    return Environment.from_depth(fused, view.K, T_base_cam, voxel=voxel, grasp_zone_radius=0.0)
+    return Environment.from_depth(fused, view.K, T_base_cam, exclude=list(exclude), voxel=voxel,
+                                  grasp_zone_radius=0.0)  # fmt: skip
 
 
 @dataclass
 class EnvironmentUpdater:
-    """Rebuilds the gate's environment (:func:`deployment_environment`) from the observation's
-    depth every ``every`` ticks; voxel: cloud voxel [m]; memory: the external camera's."""
+    """Rebuilds the gate's environment (:func:`robot_environment`) from the observation's
+    depth every ``every`` calls; voxel: cloud voxel [m]; memory: the external camera's."""
 
     gate: SafetyGate
     every: int = 5
@@ -225,8 +246,8 @@ class EnvironmentUpdater:
     memory: SceneMemory = field(default_factory=SceneMemory)
     _count: int = 0
 
-    def __call__(self, obs: Observation) -> None:
+    def __call__(self, obs: DepthObservation, exclude: Sequence[Capsule] = ()) -> None:
         self._count += 1
         if obs.depth_m is None or (self._count - 1) % self.every:
             return
-        self.gate.set_environment(deployment_environment(obs, self.memory, self.voxel))
+        self.gate.set_environment(robot_environment(obs, self.memory, self.voxel, exclude))

@@ -1,4 +1,7 @@
-"""Pinhole camera geometry for processing: rays through pixels, projection, capsule ray casts.
+"""Pinhole camera geometry: rays through pixels, projection, capsule ray casts and images.
+
+Used by processing (robot and hand masks) and by the safety gate's environment (what the camera
+sees of the robot, ``sessions.robot_environment``).
 
 Camera frame: the OpenCV optical frame (x right, y down, z forward). Pixel (u, v) has its centre at
 integer coordinates, as OpenCV's projection.
@@ -6,13 +9,18 @@ integer coordinates, as OpenCV's projection.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
+Mask = NDArray[np.bool_]
+#: A capsule (p0 (3,), p1 (3,), radius) [m]: the points within radius of segment p0-p1.
+Capsule = tuple[FloatArray, FloatArray, float]
 
 
 @dataclass(frozen=True)
@@ -124,3 +132,33 @@ def capsule_pixel_box(
     if u0 >= u1 or v0 >= v1:
         return None
     return int(v0), int(v1), int(u0), int(u1)
+
+
+def capsule_depth(view: View, capsules: Sequence[Capsule], scale: float = 1.0) -> FloatArray:
+    """Nearest depth [m] at which each pixel's ray meets any capsule (radius x scale); inf: none."""
+    rays = pixel_rays(view.K, view.hw)
+    depth = np.full(view.hw, np.inf)
+    for p0, p1, r in capsules:
+        a, b = view.to_cam(p0), view.to_cam(p1)
+        box = capsule_pixel_box(view.K, view.hw, a, b, r * scale)
+        if box is None:
+            continue
+        v0, v1, u0, u1 = box
+        hit = ray_capsule_depth(rays[v0:v1, u0:u1], a, b, r * scale)
+        depth[v0:v1, u0:u1] = np.minimum(depth[v0:v1, u0:u1], hit)
+    return depth
+
+
+def robot_mask(view: View, capsules: Sequence[Capsule]) -> Mask:
+    """Pixels covered by the robot's capsules (world frame) in ``view``."""
+    return np.isfinite(capsule_depth(view, capsules))
+
+
+def dilate(mask: Mask, px: int) -> Mask:
+    """``mask`` grown by ``px`` pixels in every direction (a disc of that radius); px 0: as is."""
+    if px < 0:
+        raise ValueError(f"px must be >= 0, got {px}")
+    if px == 0:
+        return mask.copy()
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * px + 1, 2 * px + 1))
+    return np.asarray(cv2.dilate(mask.astype(np.uint8), disc) > 0)
