@@ -110,3 +110,23 @@ def test_eval_reads_the_egocentric_view_from_a_head_fixed_camera(
     assert any(np.abs(T - HEAD_FIXED_T_WORLD_CAM).max() < 1e-12 for T in poses)
     assert headset == []  # nobody wears a headset at deployment
     assert HEAD_CAMERA == "head_cam"
+
+
+def test_calibrate_camera_measures_the_named_camera(tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    from hal.mock.world import HEAD_FIXED_T_WORLD_CAM
+
+    hal = tmp_path / "hal.toml"
+    hal.write_text('[hal.cameras.head_cam]\ntype = "mock"\nmount = "head_fixed"\n')
+    data = str(tmp_path / "data")
+    rc, out, err = _cli(capsys, "calibrate", "camera", "--method", "touch", "--camera",
+                        "head_cam", "--hal", str(hal), "--data-dir", data, "--json")  # fmt: skip
+    assert rc == 0, out + err
+    res = json.loads(out)
+    assert res["camera"] == "head_cam" and "track_cam__head_cam__" in res["file"]
+    # measured with the head-fixed camera (the mock's track frame is its world frame)
+    assert np.abs(np.asarray(res["T"])[:3, 3] - HEAD_FIXED_T_WORLD_CAM[:3, 3]).max() < 0.03
+    assert res["error_mm"] < 15.0
+    rc, out, err = _cli(capsys, "calibrate", "camera", "--method", "touch", "--camera", "top",
+                        "--hal", str(hal), "--data-dir", data)  # fmt: skip
+    assert rc != 0 and "--camera top: no RGB-D camera of that name" in out + err

@@ -4,6 +4,7 @@ calibrations (docs/calibration.md)."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import select
 import sys
 from collections.abc import Callable
@@ -18,8 +19,10 @@ from core.board import DEFAULT_BOARD, GRIPPER_PLATE, board_texture, plate_textur
 from core.poses import translation
 from core.rigid_fit import CalibrationError
 from core.robot import GRIPPER
-from hal.config import load_hal_config
+from hal.base import RgbdCamera
+from hal.config import PRIMARY_CAMERA, load_hal_config
 from hal.factory import Devices
+from hal.mock.camera import MockCamera
 from sessions import calibrations
 from sessions.anchor import pose_difference
 from sessions.calibrate import CalibrationResult
@@ -87,6 +90,13 @@ def _calibrate(args: argparse.Namespace, run: Run, *, images: bool, robot: bool)
     root = data_dir(args.data_dir)
     devices = calibration_devices(load_hal_config(args.hal), images=images, robot=robot,
                                   seed=args.seed)  # fmt: skip
+    if args.camera != PRIMARY_CAMERA:  # measure the camera the calibration is stored for
+        named = devices.cameras.get(args.camera)
+        if not isinstance(named, RgbdCamera):
+            rgbd = [n for n, c in devices.cameras.items() if isinstance(c, RgbdCamera)]
+            return fail(args, f"--camera {args.camera}: no RGB-D camera of that name in the HAL "
+                        f"config; RGB-D cameras: {', '.join(rgbd)}")  # fmt: skip
+        devices = dataclasses.replace(devices, camera=named)
     try:
         for device in devices.present():
             device.connect()
@@ -146,10 +156,12 @@ def _truth_error(devices: Devices, res: CalibrationResult) -> TruthError | None:
     if devices.world is None:
         return None
     t = devices.world.truth()
-    T_true = t.T_world_cam
+    T_world_cam = (devices.camera.T_world_cam if isinstance(devices.camera, MockCamera)
+                   else t.T_world_cam)  # fmt: skip
+    T_true = T_world_cam
     if res.kind == "base_cam":
-        T_true = np.linalg.inv(t.T_world_base) @ t.T_world_cam
-    T_cam_board = np.linalg.inv(t.T_world_cam) @ t.T_world_board
+        T_true = np.linalg.inv(t.T_world_base) @ T_world_cam
+    T_cam_board = np.linalg.inv(T_world_cam) @ t.T_world_board
     rings = np.array([p.p_board for p in touch_points(t.board)])
     p_cam = rings @ T_cam_board[:3, :3].T + T_cam_board[:3, 3]
     d = p_cam @ (res.T[:3, :3] - T_true[:3, :3]).T + (res.T[:3, 3] - T_true[:3, 3])
