@@ -20,7 +20,7 @@ from sessions.collect import record_episodes
 from sessions.episode import EpisodeMeta
 
 #: The truth hidden; the mock then keeps one set-up (base, camera, board) for every episode, as
-#: a lab does between takes (``[hal.world] fixed_setup``), with the default base jitter.
+#: a lab does between takes (``[hal.world] setup_seed``), with the default base jitter.
 HIDDEN_HAL = "[hal.world]\nreveal_calibration = false\n"
 
 

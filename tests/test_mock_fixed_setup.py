@@ -34,11 +34,22 @@ def test_a_revealing_world_jitters_its_set_up_per_episode_unless_fixed() -> None
     first = _setup(w)
     w.reset(7)
     assert not any(np.allclose(a, b) for a, b in zip(first[:2], _setup(w)[:2], strict=True))
-    fixed = MockWorld(WorldConfig(seed=3, fixed_setup=True))
+    fixed = MockWorld(WorldConfig(seed=3, setup_seed=3))
     fixed.reset(7)
     assert all(np.array_equal(a, b) for a, b in zip(first, _setup(fixed), strict=True))
 
 
-def test_fixed_setup_must_be_a_bool() -> None:
-    with pytest.raises(ConfigError, match="fixed_setup"):
-        WorldConfig.from_dict({"fixed_setup": "yes"})
+def test_a_replay_from_the_stored_description_rebuilds_the_episode_and_its_set_up() -> None:
+    """The episode's stored world (``describe``) is what a replay rebuilds: the set-up of the
+    configured seed, the objects of the episode's seed (was: the episode seed's own set-up)."""
+    w = MockWorld(WorldConfig(seed=3, reveal_calibration=False))
+    w.reset(7)
+    replay = MockWorld(WorldConfig.from_dict(w.describe()))
+    assert all(np.array_equal(a, b) for a, b in zip(_setup(w), _setup(replay), strict=True))
+    pairs = zip(w.objects, replay.objects, strict=True)
+    assert all(np.array_equal(a.T_world, b.T_world) for a, b in pairs)
+
+
+def test_setup_seed_must_be_an_integer() -> None:
+    with pytest.raises(ConfigError, match="setup_seed"):
+        WorldConfig.from_dict({"setup_seed": "yes"})

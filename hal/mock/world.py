@@ -103,8 +103,9 @@ class MockWorld:
             self.clutter = random_clutter(cfg.task, cfg.clutter, rng)
             self.T_world_base = random_base(rng, cfg.base_jitter_m, cfg.base_jitter_deg)
             self.T_world_cam = external_camera_pose(rng, 0.01)
-            setup_seed = cfg.seed if cfg.setup_is_fixed else self.seed
-            if cfg.setup_is_fixed:  # the set-up of cfg.seed; rng still drew the same as before
+            fixed = cfg.fixed_setup_seed
+            setup_seed = self.seed if fixed is None else fixed
+            if fixed is not None:  # the set-up of that seed; rng still drew the same as before
                 srng = np.random.default_rng(setup_seed)
                 random_objects(cfg.task, srng, cfg.randomize_colors)
                 random_clutter(cfg.task, cfg.clutter, srng)
@@ -174,8 +175,10 @@ class MockWorld:
             return RevealedPoses(self.T_world_base.copy(), self.T_world_cam.copy())
 
     def describe(self) -> dict[str, object]:
-        """The world's settings and the seed of the running episode (stored with episodes)."""
-        return {**dataclasses.asdict(self.config), "seed": self.seed}
+        """The world's settings and the seed of the running episode (stored with episodes; a
+        fixed set-up's seed is stored explicitly, so a replay rebuilds that set-up)."""
+        return {**dataclasses.asdict(self.config), "seed": self.seed,
+                "setup_seed": self.config.fixed_setup_seed}  # a replay keeps the set-up
 
     # --------------------------------------------------------------- time
     def step(self, dt_s: float) -> None:

@@ -34,10 +34,10 @@ class WorldConfig:
     hand_noise_mm: hand-tracking noise of what the headset reports [mm], the standard deviation
     of a per-joint, per-sample Gaussian and of a slowly drifting offset of the whole hand; 0 =
     exact (the operator's true hand).
-    fixed_setup: the robot base, camera and board poses are those of ``seed`` in every episode
-    (a lab's set-up does not move between takes; only the objects and the operator change), so
-    one calibration holds for the whole session. None (default): fixed exactly when
-    ``reveal_calibration`` is false; otherwise each episode seed jitters the set-up too.
+    setup_seed: every episode keeps the robot base, camera and board poses of this seed's
+    first episode (a lab's set-up does not move between takes; only the objects and the
+    operator change), so one calibration holds for the whole session. None (default): ``seed``
+    when ``reveal_calibration`` is false; otherwise each episode seed jitters the set-up too.
     """
 
     task: str = "pickplace"
@@ -57,7 +57,7 @@ class WorldConfig:
     base_jitter_deg: float = 10.0
     reveal_calibration: bool = True
     hand_noise_mm: float = 3.0
-    fixed_setup: bool | None = None
+    setup_seed: int | None = None
 
     def __post_init__(self) -> None:
         if self.task not in TASKS:
@@ -72,9 +72,10 @@ class WorldConfig:
         _check_type("height", self.height, int)
         for name in ("realtime", "randomize_colors", "depth_noise", "reveal_calibration"):
             _check_type(name, getattr(self, name), bool)
-        for name in ("show_robot", "fixed_setup"):
-            if getattr(self, name) is not None:
-                _check_type(name, getattr(self, name), bool)
+        if self.show_robot is not None:
+            _check_type("show_robot", self.show_robot, bool)
+        if self.setup_seed is not None:
+            _check_type("setup_seed", self.setup_seed, int)
         if not 0 <= self.clutter <= 20:
             raise ConfigError(f"world.clutter: must be in 0..20, got {self.clutter}")
         if not 72.0 <= float(self.headset_rate_hz) <= 90.0:
@@ -94,9 +95,12 @@ class WorldConfig:
                               f"{self.hand_noise_mm}")  # fmt: skip
 
     @property
-    def setup_is_fixed(self) -> bool:
-        """True when every episode keeps the set-up (base, camera, board) of ``seed``."""
-        return not self.reveal_calibration if self.fixed_setup is None else self.fixed_setup
+    def fixed_setup_seed(self) -> int | None:
+        """The seed whose set-up (base, camera, board) every episode keeps; None: each
+        episode's own."""
+        if self.setup_seed is not None:
+            return self.setup_seed
+        return None if self.reveal_calibration else self.seed
 
     @property
     def robot_visible(self) -> bool:
