@@ -20,8 +20,10 @@ base and camera, and the session starts afresh on it (world frame, tracker, reco
 new session would. Otherwise (real devices, or a world that hides its truth) the camera comes from
 the stored calibration or a board re-anchor, the base from its placement relative to the camera,
 the table plane from the board on the table (``sessions.anchor``); without a camera pose a
-``robot`` session refuses to record unless ``no_environment`` says to go without the depth
-collision check.
+``robot`` session refuses to record, and a ``teleop`` session holds the arm, unless
+``no_environment`` says to go without the depth collision check. A ``teleop`` session's gate
+checks every command against each camera frame's depth with the measured robot and the tracked
+operator removed (``sessions.teleop.TeleopDriver.see``).
 """
 
 from __future__ import annotations
@@ -437,7 +439,7 @@ class LiveSession:
 
     def environment_off(self) -> str | None:
         """Why the depth collision check is off now (None: it is on)."""
-        if self.config.modality != "robot":
+        if self.config.modality not in ("robot", "teleop"):
             return f"{self.config.modality} modality: no virtual robot to check"
         if self.config.no_environment:
             return "off by request (--no-environment)"
@@ -447,8 +449,21 @@ class LiveSession:
             return f"no calibration of camera {self.config.camera!r}"
         return None
 
+    def _teleop_hold(self) -> str | None:
+        """Why the teleoperated arm must not move now (None: it may): no depth check (no camera,
+        or no calibration of it) unless ``no_environment`` says to go without, or no depth frame
+        seen yet."""
+        if self.config.no_environment:
+            return None
+        off = self.environment_off()
+        if off is not None:
+            return f"{off}: the arm is held (run `{CALIBRATE_CAMERA}`, or --no-environment)"
+        if self.teleop is not None and not self.teleop.has_environment:
+            return "no depth frame of the external camera yet"
+        return None
+
     def _recorded_without_check(self) -> bool:
-        return self.config.modality == "robot" and self.environment_off() is not None
+        return self.config.modality in ("robot", "teleop") and self.environment_off() is not None
 
     def recording_refusal(self) -> str | None:
         """Why a recording would be refused now (None: it may start): a ``robot`` session with
@@ -571,7 +586,7 @@ class LiveSession:
             self._apply_gestures(gestures, sample)
             result = self._track(sample)
             if self.teleop is not None:  # the hand drives the real arm, through the gate
-                result = self.teleop.drive(result, t)
+                result = self.teleop.drive(result, t, self._teleop_hold())
             self._last_result = result
             ego = self.devices.headset.read_image()
             if ego is not None and (self._ego is None or ego.t_ns != self._ego.t_ns):
@@ -740,6 +755,9 @@ class LiveSession:
             exclude = to_frame(invert(T_track_base), caps)
             if r is not None and r.gripper_closed and r.T_base_tcp is not None:
                 held = [held_capsule(r.T_base_tcp)]
+        if self.teleop is not None:  # the real arm's gate; the gripper holds, not the hand
+            self.teleop.see(frame, T_world_cam, T_world_base, exclude, self.config.voxel_m)
+            return
         self.tracker.set_environment(frame, invert(T_world_base) @ T_world_cam, exclude,
                                      self.config.voxel_m, held)  # fmt: skip
 

@@ -11,7 +11,8 @@ external camera:
   rendered image at the measured q (``core.camera.robot_mask``, fingers at their measured
   opening) with its point within ``SELF_MARGIN_M`` of the robot's surface (depth noise), or in a
   band of ``SELF_DILATE_RAD`` around that image (calibration error, a frame a little older than
-  the joint reading) within ``SELF_BAND_M`` of it.
+  the joint reading) within ``SELF_BAND_M`` of it. The gripper body's image is that of its
+  capsule ``TOOL_ATTACHMENT_M`` wider: what is fixed to it (a hand-eye plate) is the robot's.
 - **What the robot hides is remembered.** Each pixel keeps the last depth it showed that was
   farther than ``LEARN_MARGIN_M`` from the robot, not between the fingers and not a hole
   (:class:`SceneMemory`). Robot pixels
@@ -25,8 +26,11 @@ external camera:
   the grip. Both are dropped at the measured q, so the object and the fingers' contact with it are
   no obstacles. Anything wider than the open fingers still meets the finger capsules (modelled
   fully open) outside that region, so the cloud is queried with no grasp zone.
-- **The operator can be excluded.** A teleoperation session drops the points within the tracked
-  hand and forearm's capsules (``exclude``), as a ``robot`` session does for its virtual arm.
+- **The operator is not an obstacle, what they hide is.** A teleoperation session passes the
+  tracked hand and arm's capsules (``exclude``): pixels whose point lies within
+  ``OPERATOR_MARGIN_M`` of them become holes before the above, so they are neither learned nor
+  obstacles, and the scene memory fills them (a box the hand reaches into stays an obstacle for
+  the gripper that follows it).
 """
 
 from __future__ import annotations
@@ -43,7 +47,7 @@ from core.camera import Capsule, View, capsule_depth, dilate, pixel_rays, robot_
 from core.environment import Environment, capsules_in_base
 from core.geometry import point_segment_distance
 from core.kinematics import joint_frames
-from core.robot import GRIPPER
+from core.robot import GRIPPER, LINK_CAPSULES
 from core.safety import SafetyGate
 from hal.types import RobotState
 
@@ -71,6 +75,16 @@ HELD_MARGIN_M = 0.015
 HELD_LENGTH_M = 0.04
 #: Gripper readings (fraction of the stroke) between these mean closed on an object.
 GRIP_EMPTY, GRIP_OPEN = 0.02, 0.98
+#: What is fixed to the gripper body beyond its modelled capsule (the hand-eye plate of
+#: docs/calibration.md, whose corners sit 23 mm outside it on the mock; cables): the body's
+#: capsule is this much wider [m] where its pixels are told from the scene. The gate still checks
+#: the modelled capsule, and a remembered obstacle in that margin stays one (memory is dropped only
+#: inside the modelled robot).
+TOOL_ATTACHMENT_M = 0.025
+#: Pixels within this of the operator's capsules (``exclude``) are the operator's [m]: hand
+#: tracking noise and the hand's motion since the frame (20 cm/s over a 100 ms camera period).
+#: What it hides of a static obstacle comes back from the scene memory.
+OPERATOR_MARGIN_M = 0.03
 #: Frames are processed at most this wide [px]: ``Environment.from_depth`` keeps one pixel in
 #: several anyway (one sample per half voxel), so full resolution only costs time.
 MAX_WIDTH_PX = 320
@@ -154,15 +168,18 @@ class SceneMemory:
     _key: bytes = b""
 
     def fuse(self, depth_m: FloatArray, view: View, T_base_cam: FloatArray,
-             capsules: list[Capsule], gripper: GripperRegions) -> FloatArray:  # fmt: skip
+             capsules: list[Capsule], gripper: GripperRegions,
+             outline: list[Capsule] | None = None) -> FloatArray:  # fmt: skip
         """The frame (H, W) [m, 0 = no return] with the robot replaced by the remembered scene
         behind it (0 where none), holes filled from memory, and the gripper's regions dropped.
 
         The robot's pixels: in its image with their point within SELF_MARGIN_M of its surface
-        (capsules (p0, p1, radius) [m, base]), or in the SELF_DILATE_RAD band around it within
-        SELF_BAND_M. Learns the pixels farther than LEARN_MARGIN_M from the robot and outside
-        the gripper's regions: a robot point that depth noise or calibration error put outside
-        the robot's image or margin must not be remembered as an obstacle where it goes next."""
+        (``outline``: the capsules (p0, p1, radius) [m, base] with what is fixed to them,
+        default ``capsules``), or in the SELF_DILATE_RAD band around it within SELF_BAND_M.
+        Memory is not used where its point lies inside ``capsules`` (the modelled robot).
+        Learns the pixels farther than LEARN_MARGIN_M from the robot and outside the gripper's
+        regions: a robot point that depth noise or calibration error put outside the robot's
+        image or margin must not be remembered as an obstacle where it goes next."""
         if depth_m.shape != view.hw:
             raise ValueError(f"depth image {depth_m.shape} does not match the camera's {view.hw}")
         key = view.T_world_cam.tobytes() + view.K.tobytes() + bytes(str(view.hw), "ascii")
@@ -171,7 +188,8 @@ class SceneMemory:
         memory = self.depth
         T_world_base = view.T_world_cam @ np.linalg.inv(T_base_cam)
         R, t = T_world_base[:3, :3], T_world_base[:3, 3]
-        rendered = capsule_depth(view, [(R @ a + t, R @ b + t, r) for a, b, r in capsules])
+        outline = capsules if outline is None else outline
+        rendered = capsule_depth(view, [(R @ a + t, R @ b + t, r) for a, b, r in outline])
         inside = np.isfinite(rendered)
         f = float(max(view.K[0, 0], view.K[1, 1]))
         band = dilate(inside, math.ceil(SELF_DILATE_RAD * f)) & ~inside
@@ -184,7 +202,7 @@ class SceneMemory:
         memory[far] = depth_m[far]
         v, u = np.nonzero(near & valid)
         p = _points(depth_m, view, v, u, T_base_cam)
-        gap = _surface_gap(p, capsules)
+        gap = _surface_gap(p, outline)
         robot = np.where(inside[v, u], gap < SELF_MARGIN_M, band[v, u] & (gap < SELF_BAND_M))
         drop = robot | gripper.contains(p)
         learn = ~drop & (gap >= LEARN_MARGIN_M)
@@ -215,6 +233,17 @@ class DepthObservation(Protocol):
     def T_world_base(self) -> FloatArray: ...
 
 
+@dataclass(frozen=True)
+class DepthFrame:
+    """A :class:`DepthObservation` from one external camera frame: depth_m (H, W) [m], the
+    camera's view (world frame), the robot's measured state then, T_world_base (4x4 [m])."""
+
+    depth_m: FloatArray | None
+    ext_view: View
+    robot: RobotState
+    T_world_base: FloatArray
+
+
 def robot_environment(obs: DepthObservation, memory: SceneMemory, voxel: float = 0.01,
                       exclude: Sequence[Capsule] = ()) -> Environment:  # fmt: skip
     """The obstacles of ``obs``'s depth frame in the robot base frame (module docstring),
@@ -229,10 +258,28 @@ def robot_environment(obs: DepthObservation, memory: SceneMemory, voxel: float =
     gripper = GripperRegions.at(obs.robot)
     p0, p1, r = capsules_in_base(obs.robot.q, opening_m=gripper.opening_m)
     capsules = [(a, b, float(rad)) for a, b, rad in zip(p0, p1, r, strict=True)]
+    outline = [(a, b, rad + TOOL_ATTACHMENT_M if c.name == "gripper" else rad)
+               for (a, b, rad), c in zip(capsules, LINK_CAPSULES, strict=True)]  # fmt: skip
     T_base_cam = np.linalg.inv(obs.T_world_base) @ obs.ext_view.T_world_cam
-    fused = memory.fuse(depth, view, T_base_cam, capsules, gripper)
-    return Environment.from_depth(fused, view.K, T_base_cam, exclude=list(exclude), voxel=voxel,
-                                  grasp_zone_radius=0.0)  # fmt: skip
+    if exclude:
+        depth = _without(depth, view, T_base_cam, exclude)
+    fused = memory.fuse(depth, view, T_base_cam, capsules, gripper, outline)
+    return Environment.from_depth(fused, view.K, T_base_cam, voxel=voxel, grasp_zone_radius=0.0)
+
+
+def _without(depth_m: FloatArray, view: View, T_base_cam: FloatArray,
+             capsules: Sequence[Capsule]) -> FloatArray:  # fmt: skip
+    """``depth_m`` [m] with the pixels whose point lies within OPERATOR_MARGIN_M of
+    ``capsules`` [m, base] made holes."""
+    T_world_base = view.T_world_cam @ np.linalg.inv(T_base_cam)
+    R, t = T_world_base[:3, :3], T_world_base[:3, 3]
+    grown = [(R @ a + t, R @ b + t, r + OPERATOR_MARGIN_M) for a, b, r in capsules]
+    v, u = np.nonzero(robot_mask(view, grown) & (depth_m > 0.0))
+    gap = _surface_gap(_points(depth_m, view, v, u, T_base_cam), list(capsules))
+    inside = gap < OPERATOR_MARGIN_M
+    out = depth_m.copy()
+    out[v[inside], u[inside]] = 0.0
+    return out
 
 
 @dataclass

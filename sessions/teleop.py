@@ -10,24 +10,42 @@ limits, speed, lead, table plane, workspace box, self-collision, and the depth e
 one is set). A refused command is not sent: the arm holds where it is and the sample reports
 ``infeasible`` with reason ``safety:<reason>``, so recording pauses and the operator, watching
 the arm, comes back to it. The gripper follows the binary pinch command.
+
+The environment is the external camera's depth with the measured robot removed
+(``sessions.robot_environment``, as in deployment), the operator's tracked hand and arm cut out
+and remembered behind (:meth:`TeleopDriver.see`, per camera frame). Without one the session
+holds the arm (``drive(hold=...)``, reason ``safety:no_environment``) unless told to go without.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 
+from core.camera import Capsule, View
 from core.safety import ClearanceCheck, SafetyConfig, SafetyDecision, SafetyGate
 from hal.base import RobotArm
-from hal.types import FloatArray
+from hal.types import FloatArray, RgbdFrame, RobotState
+from sessions.robot_environment import DepthFrame, SceneMemory, robot_environment
 from sessions.tracking import TrackResult
 
 #: Commands are slowed to this fraction of the gate's speed and lead limits (as deployment's
 #: ``learning.deploy.loop.RATE_LIMIT``), so a fast hand is followed at the arm's pace.
 RATE_LIMIT = 0.9
 SAFETY_PREFIX = "safety:"
+#: Measured states kept to remove the robot from a camera frame at the q it was taken at (a few
+#: frame periods of headset samples).
+STATE_HISTORY = 64
+#: After a refusal the arm waits for the hand to come back to it: the IK target within this of
+#: the measured q on every joint [rad]. Stepping on from a refusal instead lets a hand held inside
+#: an obstacle creep the arm into it by what one cloud rebuild misses at a time (on the mock,
+#: 17 mm into a box over 8 s; tests/test_teleop_environment.py).
+REALIGN_RAD = 0.05
+#: The reason (after SAFETY_PREFIX) of a sample whose command was held: no environment to check.
+NO_ENVIRONMENT = "no_environment"
 
 
 def teleop_safety(dt_s: float, table_z_m: float | None) -> SafetyConfig:
@@ -39,10 +57,12 @@ def teleop_safety(dt_s: float, table_z_m: float | None) -> SafetyConfig:
 @dataclass(frozen=True)
 class TeleopCommand:
     """What one sample sent: sent (6,) [rad] the joint command given to the arm (None when
-    nothing was sent), decision: the gate's (None when there was no target to send)."""
+    nothing was sent), decision: the gate's (None when there was no target to send or it was
+    held); hold: why the command was held back unchecked (None: it was not)."""
 
     sent: FloatArray | None
     decision: SafetyDecision | None
+    hold: str | None = None
 
 
 class TeleopDriver:
@@ -52,15 +72,54 @@ class TeleopDriver:
         self.robot = robot
         self.gate = gate
         self.last: TeleopCommand = TeleopCommand(None, None)
+        self.memory = SceneMemory()
         self._last_sent: FloatArray | None = None
+        self._states: deque[RobotState] = deque(maxlen=STATE_HISTORY)
+        self._refused: str | None = None
 
     def set_environment(self, environment: ClearanceCheck | None) -> None:
         """The obstacles the gate checks commands against (robot base frame)."""
         self.gate.set_environment(environment)
 
-    def drive(self, result: TrackResult, t_ns: int) -> TrackResult:
+    @property
+    def has_environment(self) -> bool:
+        """Whether the gate checks commands against obstacles."""
+        return self.gate.environment is not None
+
+    def see(self, frame: RgbdFrame, T_world_cam: FloatArray, T_world_base: FloatArray,
+            exclude: list[Capsule], voxel_m: float) -> None:  # fmt: skip
+        """Rebuild the gate's environment from the external camera's ``frame`` (pose
+        T_world_cam, 4x4 [m]) with the robot removed at the state measured nearest the frame's
+        time (a frame is up to a period old: the arm has moved on since); exclude: the
+        operator's capsules (p0, p1, radius) [m, base]; voxel_m: cloud voxel [m]."""
+        k = frame.intrinsics
+        view = View(k.K, (k.height, k.width), np.asarray(T_world_cam, dtype=np.float64))
+        depth = frame.depth.astype(np.float64) * frame.depth_scale
+        obs = DepthFrame(depth, view, self._state_at(frame.t_ns), T_world_base)
+        self.gate.set_environment(robot_environment(obs, self.memory, voxel_m, exclude))
+
+    def _read_state(self) -> RobotState:
+        state = self.robot.read_state()
+        self._states.append(state)
+        return state
+
+    def _state_at(self, t_ns: int) -> RobotState:
+        """The measured state nearest ``t_ns`` [ns, session clock] (read now when none is)."""
+        now = self._read_state()
+        return min(self._states, key=lambda s: abs(s.t_ns - t_ns)) if self._states else now
+
+    def drive(self, result: TrackResult, t_ns: int, hold: str | None = None) -> TrackResult:
         """Send the step towards ``result.q`` (when tracking) and the gripper command; returns
-        ``result``, marked infeasible when the gate refused the command."""
+        ``result``, marked infeasible when the gate refused the command. hold: why nothing may
+        move now (no environment to check against): nothing is sent and a tracking result is
+        marked infeasible with reason ``safety:no_environment``."""
+        if hold is not None:
+            self._last_sent = None
+            self.gate.reset()
+            self.last = TeleopCommand(None, None, hold)
+            if result.q is None or result.state != "tracking":
+                return result
+            return _refused(result, NO_ENVIRONMENT)
         if result.gripper_opening is not None:
             self.robot.set_gripper(0.0 if result.gripper_closed else 1.0)
         if result.q is None or result.state != "tracking":
@@ -68,16 +127,20 @@ class TeleopDriver:
             self.gate.reset()
             self.last = TeleopCommand(None, None)
             return result
-        q_now = np.asarray(self.robot.read_state().q, dtype=np.float64)
-        cmd = self._rate_limited(np.asarray(result.q, dtype=np.float64), q_now)
-        decision = self.gate.check(cmd, q_now, t_ns)
+        q_now = np.asarray(self._read_state().q, dtype=np.float64)
+        q = np.asarray(result.q, dtype=np.float64)
+        if self._refused is not None:  # waiting for the hand to come back to the arm
+            if np.abs(q - q_now).max() > REALIGN_RAD:
+                self.last = TeleopCommand(None, None)
+                return _refused(result, self._refused)
+            self._refused = None
+        decision = self.gate.check(self._rate_limited(q, q_now), q_now, t_ns)
         if not decision.ok:
             self._last_sent = None
             self.last = TeleopCommand(None, decision)
-            reason = f"{SAFETY_PREFIX}{decision.reason.value if decision.reason else 'refused'}"
-            return dataclasses.replace(result, state="infeasible", reason=reason,
-                                       recording_allowed=False)  # fmt: skip
-        self._last_sent = np.asarray(self.robot.servo_j(cmd), dtype=np.float64)
+            self._refused = decision.reason.value if decision.reason else "refused"
+            return _refused(result, self._refused)
+        self._last_sent = np.asarray(self.robot.servo_j(decision.q), dtype=np.float64)
         self.last = TeleopCommand(self._last_sent, decision)
         return result
 
@@ -88,6 +151,12 @@ class TeleopDriver:
         out = ref + np.clip(q - ref, -step, step)
         lead = RATE_LIMIT * g.max_deviation
         return np.asarray(q_now + np.clip(out - q_now, -lead, lead), dtype=np.float64)
+
+
+def _refused(result: TrackResult, why: str) -> TrackResult:
+    """``result`` marked infeasible for the safety reason ``why`` (recording pauses)."""
+    return dataclasses.replace(result, state="infeasible", reason=SAFETY_PREFIX + why,
+                               recording_allowed=False)  # fmt: skip
 
 
 def teleop_driver(robot: RobotArm, dt_s: float, table_z_m: float | None) -> TeleopDriver:
