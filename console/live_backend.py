@@ -23,7 +23,14 @@ from typing import Any
 
 import numpy as np
 
-from console.models import MOCK_OPERATOR, LinkHealth, LiveEvent, LiveStatus, Severity
+from console.models import (
+    LIVE_MODALITIES,
+    MOCK_OPERATOR,
+    LinkHealth,
+    LiveEvent,
+    LiveStatus,
+    Severity,
+)
 from console.preview import PreviewScene
 from console.services import EventSink, StatusSink
 from hal.base import Device
@@ -32,6 +39,7 @@ from hal.factory import Devices
 from hal.mock.config import MockHeadsetConfig
 from hal.types import ControllerState, FloatArray, RgbdFrame
 from sessions.builder import SimulatedLink, live_config, session_devices
+from sessions.episode import check_choice
 from sessions.events import (
     BaseMoved,
     CalibrationDrift,
@@ -171,6 +179,8 @@ class SessionLive:
     stepped: build the mock world stepped and read the MockHeadset directly (as ``armimic
     record`` does) instead of real-time threads over the simulated link: ``start`` then starts
     no thread and each ``tick`` advances the world one session step and reports its frame.
+    modality: what the session collects (``LIVE_MODALITIES``); ``set_modality`` restarts it in
+    another.
     """
 
     #: Samples a jog key holds the grip: one press moves ~1 cm / ~1 degree at full stick.
@@ -178,7 +188,9 @@ class SessionLive:
 
     def __init__(self, hal_config: HalConfig, data_dir: Path, status_hz: float = 15.0,
                  clock: Callable[[], float] = time.time, *,
-                 stepped: bool = False) -> None:  # fmt: skip
+                 stepped: bool = False, modality: str = "robot") -> None:  # fmt: skip
+        check_choice("modality", modality, LIVE_MODALITIES)
+        self.modality = modality
         self.hal_config = hal_config
         self.data_dir = data_dir
         self.status_hz = status_hz
@@ -200,7 +212,7 @@ class SessionLive:
     def start(self, on_status: StatusSink, on_event: EventSink) -> None:
         """Build and connect the devices and the session, then (unless stepped) run the
         session, the simulated operator and the status thread."""
-        devices = session_devices(self.hal_config)
+        devices = session_devices(self.hal_config, modality=self.modality)
         world = devices.world
         mock_operator = world is not None and isinstance(self.hal_config.headset,
                                                          MockHeadsetConfig)  # fmt: skip
@@ -215,8 +227,8 @@ class SessionLive:
                 self._connect(dev, dev is devices.robot, on_event)
         task = world.task if world is not None else "pickplace"
         operator = MOCK_OPERATOR if mock_operator else ""  # its own takes (Y)
-        config = live_config(task=task, operator=operator, data_dir=str(self.data_dir),
-                             realtime=not self.stepped)  # fmt: skip
+        config = live_config(task=task, modality=self.modality, operator=operator,
+                             data_dir=str(self.data_dir), realtime=not self.stepped)  # fmt: skip
         self.session = LiveSession(devices, config, store=EpisodeStore(self.data_dir))
         self._set_count = sum(r.collection_set == config.collection_set
                               for r in self.session.store.episodes(task=task))  # fmt: skip
@@ -282,6 +294,23 @@ class SessionLive:
 
     def next_solution(self) -> None:
         self._session().inject_controller(ControllerState(trigger=1.0))
+
+    def set_modality(self, modality: str) -> str:
+        """Restart the session in ``modality`` on freshly built devices (the mock world takes
+        that modality's mode: in ``teleop`` the hand drives the mock robot); refused while
+        recording."""
+        check_choice("modality", modality, LIVE_MODALITIES)
+        if self.recording:
+            raise RuntimeError("stop recording before switching modality (r)")
+        on_status, on_event = self._on_status, self._on_event
+        if on_status is None or on_event is None:
+            raise RuntimeError("the live session has not started")
+        self.close()
+        self._stop.clear()
+        self._thread = self.simulated = None
+        self.modality = modality
+        self.start(on_status, on_event)
+        return f"{modality} modality: session restarted"
 
     def jog_base(self, dx: float, dy: float, dyaw: float) -> None:
         """dx forward / dy left [m], dyaw [rad]: the controller's grip + joystick gesture."""

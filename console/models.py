@@ -15,6 +15,8 @@ Severity = Literal["information", "warning", "error"]
 #: The operator stored with the episodes that the console's simulated operator takes by itself
 #: (its Y) on the mock world, so Episodes tells them from the ones the user started (r).
 MOCK_OPERATOR = "mock operator"
+#: What the Live screen collects, in the order its modality key cycles them.
+LIVE_MODALITIES = ("robot", "teleop", "hand")
 
 
 @dataclass(frozen=True, slots=True)

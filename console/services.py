@@ -50,6 +50,13 @@ class LiveBackend(Protocol):
     def jog_base(self, dx: float, dy: float, dyaw: float) -> None:
         """Move the robot base in the world [m, m, rad] (calibration at the start of a set)."""
 
+    #: what the session collects: robot | teleop | hand
+    modality: str
+
+    def set_modality(self, modality: str) -> str:
+        """Restart the session in ``modality`` (refused while recording); returns what to tell
+        the operator."""
+
 
 @dataclass
 class Services:

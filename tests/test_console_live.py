@@ -29,6 +29,7 @@ class ScriptedLive:
         self.fail_start = fail_start
         self.calls: list[tuple[str, tuple[float, ...]]] = []
         self.recording = False
+        self.modality = "robot"
         self.sinks: tuple[StatusSink, EventSink] | None = None
 
     def start(self, on_status: StatusSink, on_event: EventSink) -> None:
@@ -57,6 +58,11 @@ class ScriptedLive:
 
     def jog_base(self, dx: float, dy: float, dyaw: float) -> None:
         self.calls.append(("jog_base", (dx, dy, dyaw)))
+
+    def set_modality(self, modality: str) -> str:
+        self.calls.append(("set_modality", ()))
+        self.modality = modality
+        return f"{modality} modality: session restarted"
 
 
 INFEASIBLE = LiveStatus(
@@ -241,3 +247,56 @@ async def test_a_recorder_failure_is_an_error_notification_and_the_panel_shows_t
         live.sinks[0](dataclasses.replace(recording, recording=False))
         await pilot.pause()
         assert not any("missed" in ln for ln in panel_lines(panel))
+
+
+async def test_the_modality_key_restarts_the_session_in_teleop_and_the_mock_arm_follows_the_hand(
+    tmp_path: Path,
+) -> None:
+    """m switches robot → teleop on the stepped mock world: the hand drives the mock robot
+    (its measured joints move) and the episode recorded then is a teleop one."""
+    import numpy as np
+
+    from console.live_backend import SessionLive
+    from hal.config import HalConfig
+    from hal.mock.config import MockHeadsetConfig
+    from sessions.store import EpisodeStore
+
+    hal = HalConfig(headset=MockHeadsetConfig(image_period_s=0),
+                    world={"seed": 0, "width": 320, "height": 240})  # fmt: skip
+    live = SessionLive(hal, tmp_path, clock=lambda: FIXED_T, stepped=True)
+    app = ArmimicApp(Services(data_dir=tmp_path, live=live, clock=lambda: FIXED_T))
+    try:
+        async with app.run_test(size=(80, 24)) as pilot:
+            await wait_until(pilot, lambda: live.session is not None, "live session")
+            screen = app.screen
+            assert isinstance(screen, LiveScreen)
+            assert str(screen.sub_title).startswith("robot modality (m: next)")
+            await pilot.press("m")
+            await wait_until(pilot, lambda: live.modality == "teleop"
+                             and "teleop" in str(screen.sub_title), "teleop")  # fmt: skip
+            session, robot = live.session, live.devices.robot if live.devices else None
+            assert session is not None and session.config.modality == "teleop"
+            assert session.teleop is not None and robot is not None
+            q0 = robot.read_state().q.copy()
+            for _ in range(150):
+                live.tick()
+            if not live.recording:
+                await pilot.press("r")
+                await wait_until(pilot, lambda: live.recording, "recording")
+            await pilot.press("m")  # refused while recording
+            await app.workers.wait_for_complete()
+            assert live.modality == "teleop" and live.recording
+            for _ in range(250):
+                live.tick()
+            q1 = robot.read_state().q.copy()
+            await pilot.press("r")
+            await wait_until(pilot, lambda: not live.recording, "saved")
+            assert np.abs(q1 - q0).max() > 0.05, "the mock arm followed the hand"
+            await pilot.press("m")  # teleop → hand while not recording
+            await wait_until(pilot, lambda: live.modality == "hand", "hand")
+    finally:
+        live.close()
+    with EpisodeStore(tmp_path) as store:
+        records = store.episodes()
+    assert records and {r.modality for r in records} == {"teleop"}
+    assert max(r.frames for r in records) > 10

@@ -17,7 +17,7 @@ from textual.message import Message
 from textual.screen import Screen
 from textual.widgets import Footer, Header, RichLog
 
-from console.models import LiveEvent, LiveStatus, Severity
+from console.models import LIVE_MODALITIES, LiveEvent, LiveStatus, Severity
 from console.services import LiveBackend
 from console.widgets.clearance import ClearancePanel
 from console.widgets.feasibility import FeasibilityIndicator
@@ -39,6 +39,9 @@ class LiveScreen(Screen[None]):
     BINDINGS: ClassVar[list[BindingType]] = [
         Binding("r", "toggle_recording", "Record", tooltip="start / stop recording an episode"),
         Binding("n", "next_solution", "Next IK", tooltip="next arm configuration, same hand pose"),
+        # off the footer (it is full at 80 columns): the header names the modality and the key
+        Binding("m", "next_modality", "Modality", show=False,
+                tooltip="restart the session as robot → teleop → hand (not while recording)"),
         Binding("up", "jog(1, 0, 0)", "Jog base forward (+x, 1 cm)", priority=True, group=JOG),
         Binding("down", "jog(-1, 0, 0)", "Jog base back (-x, 1 cm)", priority=True, group=JOG),
         Binding("left", "jog(0, 1, 0)", "Jog base left (+y, 1 cm)", priority=True, group=JOG),
@@ -77,7 +80,7 @@ class LiveScreen(Screen[None]):
         self.hint = hint
         self.clock = clock
         self.status = LiveStatus(state="connecting")
-        self._commands: queue.Queue[tuple[str, tuple[float, ...]]] = queue.Queue()
+        self._commands: queue.Queue[tuple[str, tuple[float | str, ...]]] = queue.Queue()
         self._command_lock = threading.Lock()
 
     def compose(self) -> ComposeResult:
@@ -92,7 +95,13 @@ class LiveScreen(Screen[None]):
                 yield RichLog(id="events", max_lines=500, markup=False, wrap=True, min_width=20)
         yield Footer()
 
+    def _show_modality(self) -> None:
+        """The session's modality in the header (``m`` switches it)."""
+        if self.live is not None:
+            self.sub_title = f"{self.live.modality} modality (m: next) · {self.app.sub_title}"
+
     def on_mount(self) -> None:
+        self._show_modality()
         self.query_one("#joints").border_title = "Joints"
         self.query_one("#clearance").border_title = "Clearance"
         self.query_one("#session").border_title = "Session"
@@ -131,7 +140,7 @@ class LiveScreen(Screen[None]):
                     return
                 self._run_one(name, args)
 
-    def _run_one(self, name: str, args: tuple[float, ...]) -> None:
+    def _run_one(self, name: str, args: tuple[float | str, ...]) -> None:
         assert self.live is not None
         try:
             result = getattr(self.live, name)(*args)
@@ -141,7 +150,7 @@ class LiveScreen(Screen[None]):
         if isinstance(result, str):
             self.post_message(self.CommandDone(result))
 
-    def run_command(self, name: str, *args: float) -> None:
+    def run_command(self, name: str, *args: float | str) -> None:
         self._commands.put((name, args))
         self.drain_commands()
 
@@ -152,6 +161,14 @@ class LiveScreen(Screen[None]):
     def action_next_solution(self) -> None:
         if self._require_live():
             self.run_command("next_solution")
+
+    def action_next_modality(self) -> None:
+        if not self._require_live():
+            return
+        assert self.live is not None  # it refuses while recording: that becomes a notification
+        modes, now = LIVE_MODALITIES, self.live.modality
+        after = modes[(modes.index(now) + 1) % len(modes)] if now in modes else modes[0]
+        self.run_command("set_modality", after)
 
     def action_jog(self, x: int, y: int, yaw: int) -> None:
         if self._require_live():
@@ -176,6 +193,7 @@ class LiveScreen(Screen[None]):
 
     @on(CommandDone)
     def show_result(self, message: CommandDone) -> None:
+        self._show_modality()
         self._log(LiveEvent(self.clock(), message.text, message.severity))
         self.notify(message.text, severity=message.severity)
 
