@@ -9,7 +9,8 @@ followed late, not refused), then passes ``core.safety.SafetyGate`` (the deploym
 limits, speed, lead, table plane, workspace box, self-collision, and the depth environment when
 one is set). A refused command is not sent: the arm holds where it is and the sample reports
 ``infeasible`` with reason ``safety:<reason>``, so recording pauses and the operator, watching
-the arm, comes back to it. The gripper follows the binary pinch command.
+the arm, comes back to it; after an ``environment_collision`` the arm stays until the hand's
+target is out of the cloud or back at the arm. The gripper follows the binary pinch command.
 
 The environment is the external camera's depth with the measured robot removed
 (``sessions.robot_environment``, as in deployment), the operator's tracked hand and arm cut out
@@ -26,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from core.camera import Capsule, View
-from core.safety import ClearanceCheck, SafetyConfig, SafetyDecision, SafetyGate
+from core.safety import ClearanceCheck, SafetyConfig, SafetyDecision, SafetyGate, SafetyReason
 from hal.base import RobotArm
 from hal.types import FloatArray, RgbdFrame, RobotState
 from sessions.robot_environment import DepthFrame, SceneMemory, robot_environment
@@ -39,10 +40,10 @@ SAFETY_PREFIX = "safety:"
 #: Measured states kept to remove the robot from a camera frame at the q it was taken at (a few
 #: frame periods of headset samples).
 STATE_HISTORY = 64
-#: After a refusal the arm waits for the hand to come back to it: the IK target within this of
-#: the measured q on every joint [rad]. Stepping on from a refusal instead lets a hand held inside
-#: an obstacle creep the arm into it by what one cloud rebuild misses at a time (on the mock,
-#: 17 mm into a box over 8 s; tests/test_teleop_environment.py).
+#: After an environment refusal the arm waits until the hand's target is clear of the cloud or
+#: the hand came back to the arm (the IK target within this of the measured q on every joint
+#: [rad]). Stepping on from a refusal instead let a hand held inside a box creep the arm into it
+#: by what one cloud rebuild misses at a time (on the mock, 17 mm in over 8 s; 3.5 mm with this).
 REALIGN_RAD = 0.05
 #: The reason (after SAFETY_PREFIX) of a sample whose command was held: no environment to check.
 NO_ENVIRONMENT = "no_environment"
@@ -75,7 +76,7 @@ class TeleopDriver:
         self.memory = SceneMemory()
         self._last_sent: FloatArray | None = None
         self._states: deque[RobotState] = deque(maxlen=STATE_HISTORY)
-        self._refused: str | None = None
+        self._blocked = False  # an environment refusal: wait until _target_clear
 
     def set_environment(self, environment: ClearanceCheck | None) -> None:
         """The obstacles the gate checks commands against (robot base frame)."""
@@ -129,20 +130,25 @@ class TeleopDriver:
             return result
         q_now = np.asarray(self._read_state().q, dtype=np.float64)
         q = np.asarray(result.q, dtype=np.float64)
-        if self._refused is not None:  # waiting for the hand to come back to the arm
-            if np.abs(q - q_now).max() > REALIGN_RAD:
-                self.last = TeleopCommand(None, None)
-                return _refused(result, self._refused)
-            self._refused = None
+        if self._blocked and not self._target_clear(q, q_now):
+            self.last = TeleopCommand(None, None)
+            return _refused(result, SafetyReason.ENVIRONMENT_COLLISION.value)
+        self._blocked = False
         decision = self.gate.check(self._rate_limited(q, q_now), q_now, t_ns)
         if not decision.ok:
             self._last_sent = None
             self.last = TeleopCommand(None, decision)
-            self._refused = decision.reason.value if decision.reason else "refused"
-            return _refused(result, self._refused)
+            self._blocked = decision.reason is SafetyReason.ENVIRONMENT_COLLISION
+            return _refused(result, decision.reason.value if decision.reason else "refused")
         self._last_sent = np.asarray(self.robot.servo_j(decision.q), dtype=np.float64)
         self.last = TeleopCommand(self._last_sent, decision)
         return result
+
+    def _target_clear(self, q: FloatArray, q_now: FloatArray) -> bool:
+        """Whether the hand's target q is out of the cloud, or back at the arm (REALIGN_RAD)."""
+        env = self.gate.environment
+        return (env is None or not env.query(q, 0.0)[1]
+                or float(np.abs(q - q_now).max()) <= REALIGN_RAD)  # fmt: skip
 
     def _rate_limited(self, q: FloatArray, q_now: FloatArray) -> FloatArray:
         g = self.gate.config
