@@ -105,9 +105,9 @@ class TeleopDriver:
         return state
 
     def _state_at(self, t_ns: int) -> RobotState:
-        """The measured state nearest ``t_ns`` [ns, session clock] (read now when none is)."""
-        now = self._read_state()
-        return min(self._states, key=lambda s: abs(s.t_ns - t_ns)) if self._states else now
+        """The measured state nearest ``t_ns`` [ns, session clock], this one's reading included."""
+        self._read_state()
+        return min(self._states, key=lambda s: abs(s.t_ns - t_ns))
 
     def drive(self, result: TrackResult, t_ns: int, hold: str | None = None) -> TrackResult:
         """Send the step towards ``result.q`` (when tracking) and the gripper command; returns
