@@ -8,6 +8,7 @@ Set ARMIMIC_ALLOW_HARDWARE_SKIPS=1 to allow it on a developer machine without th
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
 
 import pytest
 
@@ -36,3 +37,17 @@ def data_dir(tmp_path, monkeypatch):  # type: ignore[no-untyped-def]
     root = tmp_path / "armimic-data"
     monkeypatch.setenv("ARMIMIC_DATA_DIR", str(root))
     return root
+
+
+@pytest.fixture(autouse=True)
+def _normal_scheduling() -> Iterator[None]:
+    """Each test leaves the process on the normal scheduler. A test that leaves it real-time
+    (SCHED_FIFO: seen once in a full run, origin unknown) fails here by name, and is undone:
+    every later child would inherit it, and a real-time headless Chromium spinning on both
+    cores starved the machine (load 100+) until the run was killed."""
+    yield
+    policy = os.sched_getscheduler(0)
+    if policy != os.SCHED_OTHER:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        pytest.fail(f"the test left the process on scheduler policy {policy} (real-time); "
+                    "reset to SCHED_OTHER")
