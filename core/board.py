@@ -49,9 +49,16 @@ _DICTIONARIES = {
 }
 
 
-def _check_dictionary(name: str, owner: str) -> None:
-    if name not in _DICTIONARIES:
-        raise ValueError(f"{owner}.dictionary {name!r} is not one of {sorted(_DICTIONARIES)}")
+def _check_chessboard(owner: str, dictionary: str, squares: tuple[int, int], square_m: float,
+                      marker_m: float) -> None:  # fmt: skip
+    """The checks a ChArUco layout (board or plate) must pass; errors name ``owner``."""
+    if dictionary not in _DICTIONARIES:
+        raise ValueError(f"{owner}.dictionary {dictionary!r} is not one of "
+                         f"{sorted(_DICTIONARIES)}")  # fmt: skip
+    if min(squares) < 3:
+        raise ValueError(f"{owner} needs >= 3x3 squares, got {squares[0]}x{squares[1]}")
+    if not 0.0 < marker_m < square_m:
+        raise ValueError(f"{owner}.marker_m ({marker_m}) must be in (0, square_m={square_m})")
 
 
 class BoardNotFound(CalibrationError):  # noqa: N818 (the contract's name, issue 15)
@@ -86,13 +93,8 @@ class BoardSpec:
     margin_m: float = 0.025
 
     def __post_init__(self) -> None:
-        _check_dictionary(self.dictionary, "BoardSpec")
-        if self.squares_x < 3 or self.squares_y < 3:
-            raise ValueError(f"BoardSpec needs >= 3x3 squares, got "
-                             f"{self.squares_x}x{self.squares_y}")  # fmt: skip
-        if not 0.0 < self.marker_m < self.square_m:
-            raise ValueError(f"BoardSpec.marker_m ({self.marker_m}) must be in (0, square_m="
-                             f"{self.square_m})")  # fmt: skip
+        _check_chessboard("BoardSpec", self.dictionary, (self.squares_x, self.squares_y),
+                          self.square_m, self.marker_m)  # fmt: skip
         if self.margin_m < 0.015:
             raise ValueError(f"BoardSpec.margin_m ({self.margin_m}) must be >= 0.015 m: the touch "
                              "rings are printed there")  # fmt: skip
@@ -138,13 +140,8 @@ class PlateSpec:
     quiet_m: float = 0.005
 
     def __post_init__(self) -> None:
-        _check_dictionary(self.dictionary, "PlateSpec")
-        if self.squares_x < 3 or self.squares_y < 3:
-            raise ValueError(f"PlateSpec needs >= 3x3 squares, got "
-                             f"{self.squares_x}x{self.squares_y}")  # fmt: skip
-        if not 0.0 < self.marker_m < self.square_m:
-            raise ValueError(f"PlateSpec.marker_m ({self.marker_m}) must be in (0, square_m="
-                             f"{self.square_m})")  # fmt: skip
+        _check_chessboard("PlateSpec", self.dictionary, (self.squares_x, self.squares_y),
+                          self.square_m, self.marker_m)  # fmt: skip
         size = _DICTIONARIES[self.dictionary][1]
         if self.first_id < 0 or self.first_id + self.n_markers > size:
             raise ValueError(f"PlateSpec ids {self.first_id}..{self.first_id + self.n_markers - 1}"
