@@ -9,6 +9,8 @@ LeRobot's own setting: random access decodes at most one frame before the one as
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
@@ -38,6 +40,20 @@ class VideoSpan:
     shard: Shard
     from_timestamp: float
     to_timestamp: float
+
+
+@contextmanager
+def _normal_scheduling() -> Iterator[None]:
+    """Keep the calling thread on the scheduler it had. SVT-AV1, run as root, switches the
+    thread that starts its encoder to real-time SCHED_FIFO 99 and leaves it there; everything
+    the process starts afterwards (a browser, a trainer) would inherit it and could starve
+    the machine (seen: headless Chromium spinning both cores at real-time priority)."""
+    policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+    try:
+        yield
+    finally:
+        if os.sched_getscheduler(0) != policy:
+            os.sched_setscheduler(0, policy, param)
 
 
 class VideoShardWriter:
@@ -94,22 +110,24 @@ class VideoShardWriter:
         """Encode (T, H, W, 3) uint8 RGB frames; returns where they went. The current file is
         closed first when the packets muxed into it reach ``max_mb`` (an encoder holding frames
         back for look-ahead may have muxed none yet, and the file may not exist on disk)."""
-        if self._container is not None and self._bytes >= self.max_mb * 2**20:
-            self._finish()
-            self.shard = self.shard.next(CHUNKS_SIZE)
-        if self._container is None:
-            self._open(*frames.shape[1:3])
-        start = self._frames
-        time_base = Fraction(1, self.fps)
-        for img in frames:
-            frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(img), format="rgb24")
-            frame.pts, frame.time_base = self._frames, time_base
-            self._mux(self._stream.encode(frame))
-            self._frames += 1
+        with _normal_scheduling():
+            if self._container is not None and self._bytes >= self.max_mb * 2**20:
+                self._finish()
+                self.shard = self.shard.next(CHUNKS_SIZE)
+            if self._container is None:
+                self._open(*frames.shape[1:3])
+            start = self._frames
+            time_base = Fraction(1, self.fps)
+            for img in frames:
+                frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(img), format="rgb24")
+                frame.pts, frame.time_base = self._frames, time_base
+                self._mux(self._stream.encode(frame))
+                self._frames += 1
         return VideoSpan(self.shard, start / self.fps, self._frames / self.fps)
 
     def close(self) -> None:
-        self._finish()
+        with _normal_scheduling():
+            self._finish()
 
 
 def video_info(path: Path) -> dict[str, Any]:
