@@ -215,7 +215,8 @@ def train(opts: TrainOptions, progress: Progress | None = None) -> TrainResult:
     out = Path(opts.out)
     if opts.resume:
         saved = read_config(out)
-        if saved.architecture() != c.architecture():
+        # the views come from the dataset (checked below), not from the preset
+        if saved.architecture() != c.replace(n_views=saved.n_views).architecture():
             raise ConfigMismatchError(f"--resume: {out} was trained with another config")
         c = saved.replace(steps=c.steps)
     elif (out / STATE_FILE).exists():

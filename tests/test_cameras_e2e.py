@@ -51,6 +51,12 @@ def test_external_only_dataset_trains_and_evaluates(tmp_path: Path,
     bundle = load_policy(run)
     assert bundle.data.views == ("ext",) and bundle.config.n_views == 1
     assert set(bundle.data.view_poses) == {"ext"}
+    # a single-view run resumes (was refused: the preset's two views against the run's one)
+    rc, _, err = _cli(capsys, "train", "--data-dir", data, "--dataset", "ext", "--out", "r",
+                      "--steps", "4", "--batch", "2", "--save-every", "2", "--resume",
+                      "--json")  # fmt: skip
+    assert rc == 0, err
+    assert json.loads((run / "metrics.jsonl").read_text().splitlines()[-1])["step"] == 4
     result = evaluate(run, rollouts=1, seed=5, max_time_s=1.0)
     assert result.rollouts == 1 and len(result.results) == 1
     assert [v for v, *_ in result.results[0].view_offsets] == ["ext"]
