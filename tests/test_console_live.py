@@ -206,7 +206,11 @@ async def test_the_mock_world_base_beats_a_stored_one(data_dir: Path) -> None:
             assert isinstance(live, SessionLive) and live.session is not None
             world = live.session.world
             assert world is not None
-            cal = live.session.calibration()
+            session = live.session
+            # the world frame is set by the first sample of a world (again after a restart)
+            await wait_until(pilot, lambda: session.calibration().T_track_world is not None,
+                             "the session's world frame")  # fmt: skip
+            cal = session.calibration()
             assert cal.T_track_world is not None
             np.testing.assert_allclose(cal.T_track_world @ cal.T_world_base, world.T_world_base,
                                        atol=1e-9)  # fmt: skip
