@@ -71,6 +71,9 @@ class Episode:
     views: tuple[str, ...] = VIEWS
     #: Each view's camera pose in the robot base frame (4x4) at the first step, where known.
     view_poses: dict[str, NDArray[np.float64]] = field(default_factory=dict)
+    #: Each view's pinhole intrinsics (fx, fy, cx, cy) divided by the image's (W, H, W, H), so
+    #: they hold at any resize (learning.augment.view_rotation needs them), where known.
+    view_intrinsics: dict[str, tuple[float, float, float, float]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         n = len(self.steps)
@@ -184,6 +187,7 @@ def write_dataset(
                 "robot_line_variant": alt_view(views[0]) in e.images,
                 "T_base_cam": None if e.T_base_cam is None else np.asarray(e.T_base_cam).tolist(),
                 "view_poses": {v: np.asarray(T).tolist() for v, T in e.view_poses.items()},
+                "view_intrinsics": {v: [float(x) for x in k] for v, k in e.view_intrinsics.items()},
             }
         )
     h, w = episodes[0].images[views[0]].shape[1:3]
@@ -324,8 +328,8 @@ class ChunkDataset(torch.utils.data.Dataset[dict[str, torch.Tensor]]):
     holds them; a checkpoint saves these).
 
     Each item: images (V, 3, H, W) float32 in [0, 1] at ``image_hw``; state (16,), actions
-    (chunk, 16), is_pad (chunk,) bool, action_valid (16,) bool. Missing dims are 0 after
-    normalisation (and masked out of the loss).
+    (chunk, 16), is_pad (chunk,) bool, action_valid (16,) bool, intrinsics (V, 4) float32
+    (``self.intrinsics``). Missing dims are 0 after normalisation (and masked out of the loss).
 
     ``cache_bytes``: when every frame, decoded and resized to ``image_hw`` (uint8), fits in
     this many bytes, all are decoded once here and items read them from memory (``cached``);
@@ -362,6 +366,13 @@ class ChunkDataset(torch.utils.data.Dataset[dict[str, torch.Tensor]]):
                 rel = relative_position_normalizer(stats.action, self.episodes, chunk_size)
                 stats = DatasetStats(stats.state, rel)
         self.stats = stats
+        #: Per episode, each view's normalised intrinsics (Episode.view_intrinsics), (V, 4);
+        #: NaN where the manifest has none (datasets processed before they were recorded).
+        self.intrinsics = [
+            np.array([e.get("view_intrinsics", {}).get(v, [np.nan] * 4) for v in self.views],
+                     np.float32)
+            for e in self.manifest["episodes"]
+        ]  # fmt: skip
         self.index = [
             (i, t, variant)
             for i, e in enumerate(self.episodes)
@@ -488,4 +499,5 @@ class ChunkDataset(torch.utils.data.Dataset[dict[str, torch.Tensor]]):
             "actions": torch.from_numpy(actions).float(),
             "is_pad": torch.from_numpy(is_pad),
             "action_valid": torch.from_numpy(valid.copy()),
+            "intrinsics": torch.from_numpy(self.intrinsics[i]),
         }

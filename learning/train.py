@@ -24,12 +24,13 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 import torch.distributed as dist
 
 from learning.act import ACT, ACTConfig, ConfigMismatchError, act_loss
 from learning.act.speed import autocast, for_device, to_device
-from learning.augment import color_jitter
+from learning.augment import color_jitter, view_rotation
 from learning.checkpoint import (
     STATE_FILE,
     DataInfo,
@@ -248,6 +249,19 @@ def train(opts: TrainOptions, progress: Progress | None = None) -> TrainResult:
         c = c.replace(n_views=len(data.views))
     if data.pose_frame == "camera" and cam is None:
         raise ConfigMismatchError(f"{opts.dataset}: poses in the camera frame but no camera pose")
+    # the camera whose frame the TCP poses are in: view rotation turns them with its image
+    label_view = (data.views.index("ext")
+                  if data.pose_frame == "camera" and "ext" in data.views else None)  # fmt: skip
+    state_stats, action_stats = (
+        (torch.as_tensor(n.mean, dtype=torch.float32, device=device),
+         torch.as_tensor(n.std, dtype=torch.float32, device=device))
+        for n in (data.stats.state, data.stats.action)
+    )  # fmt: skip
+    if c.view_rotation_deg > 0 and not np.isfinite(np.stack(data.intrinsics)).all():
+        raise ConfigMismatchError(
+            f"{opts.dataset}: view rotation needs each view's intrinsics, and this dataset was "
+            "processed before they were recorded: run armimic process again"
+        )
     gen = torch.Generator().manual_seed(opts.seed + rank)
     torch.manual_seed(opts.seed)
     speed = for_device(device, opts.precision, opts.compile)
@@ -276,6 +290,7 @@ def train(opts: TrainOptions, progress: Progress | None = None) -> TrainResult:
         t_wait = time.monotonic()
         b = to_device(next(source), device)
         waited += time.monotonic() - t_wait
+        b = view_rotation(b, c.view_rotation_deg, label_view, state_stats, action_stats, gen)
         images = color_jitter(b["images"], c.color_jitter, gen)
         with autocast(speed, device):
             losses = act_loss(

@@ -227,6 +227,9 @@ playback_file = "{b}"
     red, blue = item["images"][0].mean((1, 2)), item["images"][1].mean((1, 2))
     assert red[0] > red[2] and blue[2] > blue[0]  # view order as asked: ext, then top
     np.testing.assert_allclose(data.view_poses["top"], T_world_top, atol=1e-6)  # base = world
+    # each view's intrinsics, as fractions of its image size (view rotation warps with them)
+    want = [K.fx / K.width, K.fy / K.height, K.cx / K.width, K.cy / K.height]
+    np.testing.assert_allclose(item["intrinsics"].numpy(), [want, want], rtol=1e-6)
 
 
 # ---- deployment's view mapping -------------------------------------------------------------

@@ -35,6 +35,15 @@ def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return root
 
 
+def same(a: dict[str, torch.Tensor], b: dict[str, torch.Tensor]) -> bool:
+    """Equal items or batches; intrinsics are NaN (unknown) in synthetic episodes."""
+    return a.keys() == b.keys() and all(
+        a[n].shape == b[n].shape and bool(((a[n] == b[n]) | (a[n].isnan() & b[n].isnan())).all())
+        if a[n].is_floating_point() else torch.equal(a[n], b[n])
+        for n in a
+    )  # fmt: skip
+
+
 def test_decoded_frames_are_cached_when_they_fit_and_give_the_same_items(dataset: Path) -> None:
     plain = ChunkDataset(dataset, 4, (32, 32))
     cached = ChunkDataset(dataset, 4, (32, 32), cache_bytes=2**30)
@@ -42,7 +51,7 @@ def test_decoded_frames_are_cached_when_they_fit_and_give_the_same_items(dataset
     assert cached.cached and not plain.cached and not tight.cached
     for k in (0, len(plain) // 2, len(plain) - 1):
         a, b = plain[k], cached[k]
-        assert all(torch.equal(a[n], b[n]) for n in a)
+        assert same(a, b)
 
 
 def test_batches_depend_on_the_step_only_in_order_with_workers(dataset: Path) -> None:
@@ -52,8 +61,8 @@ def test_batches_depend_on_the_step_only_in_order_with_workers(dataset: Path) ->
     resumed = list(batches(data, 4, 6, workers=0, pin=False))  # a run resumed at step 4
     assert len(inline) == len(prefetched) == 4
     for a, b in zip(inline, prefetched, strict=True):
-        assert all(torch.equal(a[n], b[n]) for n in a)
-    assert all(torch.equal(inline[2][n], resumed[0][n]) for n in resumed[0])
+        assert same(a, b)
+    assert same(inline[2], resumed[0])
     other_rank = StepBatches(data.data, 3, seed=5, rank=1)[2]
     assert not torch.equal(other_rank["state"], inline[0]["state"])
 

@@ -67,6 +67,10 @@ def run(args: argparse.Namespace) -> int:
     config = preset(args.preset)
     if args.batch:
         config = config.replace(batch_size=args.batch)
+    if args.view_rotation is not None:
+        if not 0.0 <= args.view_rotation <= 20.0:
+            return fail(args, f"--view-rotation {args.view_rotation}: must be 0-20 degrees")
+        config = config.replace(view_rotation_deg=args.view_rotation)
     if args.pretrained:
         config = config.replace(pretrained_backbone=str(Path(args.pretrained).resolve()))
     if args.threads:
@@ -114,6 +118,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--steps", type=int, default=None, help="optimiser steps (default: preset)")
     p.add_argument("--batch", type=int, default=None, help="batch size (default: preset)")
+    p.add_argument(
+        "--view-rotation",
+        type=float,
+        default=None,
+        metavar="DEG",
+        help="augmentation: turn each camera by up to DEG degrees per axis about its optical "
+        "centre, poses following (default: preset; 0: off)",
+    )
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
     p.add_argument("--nproc", type=int, default=1, help="processes (GPUs) for DDP via torchrun")
     p.add_argument("--device", default="auto", help="auto | cuda | mps | cpu")

@@ -33,6 +33,9 @@ class ACTConfig:
     paper's sine encoding is the same for a cell of either view, so only the content tells the
     views apart). keypoints: K > 0 adds one token per view holding K spatial soft-argmax
     keypoints of the backbone's stride-8 map (learning.act.keypoints); 0 (the paper): none.
+    view_rotation_deg: training augmentation, not architecture: each view's camera turned about
+    its optical centre by up to this many degrees per axis, the image warped exactly and the TCP
+    poses re-expressed in the turned pose-frame camera (learning.augment.view_rotation); 0: off.
     action_position: ``absolute`` (the paper) or ``relative`` TCP positions in the
     action chunk (offsets from the observed TCP; learning.features.ACTION_POSITIONS); not an
     architecture field, but a checkpoint is only read the way it was trained.
@@ -65,6 +68,7 @@ class ACTConfig:
     steps: int = 50_000
     grad_clip: float = 10.0
     color_jitter: float = 0.2
+    view_rotation_deg: float = 0.0
 
     def __post_init__(self) -> None:
         positive = (
@@ -93,6 +97,11 @@ class ACTConfig:
         if self.backbone_stride not in (16, 32):
             raise ValueError(
                 f"ACTConfig.backbone_stride must be 16 or 32, got {self.backbone_stride}"
+            )
+        if not 0.0 <= self.view_rotation_deg <= 20.0:
+            raise ValueError(
+                f"ACTConfig.view_rotation_deg must be in [0, 20] degrees, got "
+                f"{self.view_rotation_deg}"
             )
         if self.keypoints < 0:
             raise ValueError(f"ACTConfig.keypoints must be >= 0, got {self.keypoints}")

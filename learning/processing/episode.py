@@ -148,6 +148,13 @@ def view_source(ep: AlignedEpisode, name: str) -> ViewSource:
     return ViewSource(cam.color, lambda i: fixed, depth)
 
 
+def normalized_intrinsics(view: View) -> tuple[float, float, float, float]:
+    """(fx/W, fy/H, cx/W, cy/H) of ``view``: its pinhole model at any resize of its image."""
+    h, w = view.hw
+    K = view.K
+    return (float(K[0, 0] / w), float(K[1, 1] / h), float(K[0, 2] / w), float(K[1, 2] / h))
+
+
 def view_pose(ep: AlignedEpisode, name: str) -> FloatArray | None:
     """Where view ``name``'s camera was in the robot base frame at the episode's first step
     (4x4 [m]; the egocentric view: the head's optical frame), None when unknown."""
@@ -202,6 +209,7 @@ def process_episode(
             write_preview(preview / f"{ep.id}_{i:04d}.png", ep, i, sources, done, out_hw)
     T_base_cam = view_pose(ep, "ext")
     poses = {v: T for v in views if (T := view_pose(ep, v)) is not None}
+    intrinsics = {v: normalized_intrinsics(src.view_at(0)) for v, src in sources.items()}
     out_eps = []
     for k, (a, b) in enumerate(split_at_jumps(ep.segments, ep.q, ep.t_s)):
         if b - a < 2:
@@ -218,6 +226,7 @@ def process_episode(
                 T_base_cam,
                 views=tuple(views),
                 view_poses=poses,
+                view_intrinsics=intrinsics,
             )
         )
     return out_eps
