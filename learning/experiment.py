@@ -9,8 +9,12 @@ says what is done. Interrupt a run and start it again with the same arguments: i
 Work folder layout::
 
     WORK/data/                          one episode store for every recording of the experiment
-    WORK/recordings/<task>-<modality>-s<seed>-n<N>.json   a recording set's state (ids, times)
-    WORK/cells/<task>-<data>-s<seed>-n<N>-k<steps>/state.json, dataset/, run/
+    WORK/recordings/<task>-<modality>-s<seed>-n<N>[-noego].json   a recording set's state
+    WORK/cells/<task>-<data>-s<seed>-n<N>-k<steps>-<views>[-rot<deg>]/state.json, dataset/, run/
+
+Views: the image streams the policies see (default the external camera only: deployment has
+no moving head, and a two-view policy trained on one fails for want of it, docs/experiments.md);
+egocentric images are rendered while recording only when a cell needs them.
 
 Seeds: the experiment seed S picks the recording world seeds, ``RECORD_BASE + S * SEED_STRIDE``
 onwards (hand-only demos from ``HAND_OFFSET`` further on, so a mixed cell's hand demos are other
@@ -70,8 +74,9 @@ def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, floa
 @dataclass(frozen=True)
 class ExperimentSpec:
     """What to run: task, demos N per source, experiment seed, evaluation rollouts R,
-    training steps (None: the cpu preset's), the cells (``DATA_KINDS``), the work folder,
-    egocentric images recorded (the policy sees them; off only for tests of the runner)."""
+    training steps (None: the cpu preset's), the cells (``DATA_KINDS``), the work folder, the
+    policy's views (``ext``, ``ego``), view rotation [deg] (None: the cpu preset's), the
+    training device."""
 
     task: str
     demos: int
@@ -80,7 +85,9 @@ class ExperimentSpec:
     work: Path
     steps: int | None = None
     data: tuple[str, ...] = DATA_KINDS
-    images: bool = True
+    views: tuple[str, ...] = ("ext",)
+    view_rotation: float | None = None
+    device: str = "auto"
     max_time_s: float = 40.0
 
     def __post_init__(self) -> None:
@@ -93,6 +100,17 @@ class ExperimentSpec:
             raise ValueError(f"rollouts and steps must be >= 1, got {self.rollouts}, {self.steps}")
         if self.seed < 0:
             raise ValueError(f"seed must be >= 0, got {self.seed}")
+        if (
+            not self.views
+            or set(self.views) - {"ext", "ego"}
+            or len(set(self.views)) < len(self.views)
+        ):
+            raise ValueError(f"views must be ext and/or ego, each once, got {list(self.views)}")
+
+    @property
+    def ego(self) -> bool:
+        """Whether the recordings need egocentric images (the mock renders them slowly)."""
+        return "ego" in self.views
 
     def record_seed(self, offset: int) -> int:
         """World seed of the first demo of a source at ``offset``."""
@@ -145,7 +163,7 @@ class StageFile:
 def _record(spec: ExperimentSpec, modality: str, offset: int, store_dir: Path,
             say: Progress) -> dict[str, Any]:  # fmt: skip
     """The recording set's state, recording the demos it still lacks one at a time."""
-    name = f"{spec.task}-{modality}-s{spec.seed}-n{spec.demos}"
+    name = f"{spec.task}-{modality}-s{spec.seed}-n{spec.demos}{'' if spec.ego else '-noego'}"
     state = StageFile(spec.work / "recordings" / f"{name}.json")
     if state.data.get("recorded"):
         return state.data
@@ -153,7 +171,7 @@ def _record(spec: ExperimentSpec, modality: str, offset: int, store_dir: Path,
     first = spec.record_seed(offset)
     for i in range(len(eps), spec.demos):
         r = record_episodes(spec.task, 1, modality=modality, seed=first + i,
-                            data_dir=str(store_dir), images=spec.images)[0]  # fmt: skip
+                            data_dir=str(store_dir), images=spec.ego)[0]  # fmt: skip
         eps.append({"id": r.record.id, "seed": first + i, "collection_s": r.record.duration_s,
                     "success": r.human_success})  # fmt: skip
         state.save()
@@ -163,15 +181,18 @@ def _record(spec: ExperimentSpec, modality: str, offset: int, store_dir: Path,
     return state.data
 
 
-def _cell_name(spec: ExperimentSpec, data: str, steps: int) -> str:
-    return f"{spec.task}-{data}-s{spec.seed}-n{spec.demos}-k{steps}"
+def _cell_name(spec: ExperimentSpec, data: str, steps: int, rotation: float) -> str:
+    rot = f"-rot{rotation:g}" if rotation else ""
+    return f"{spec.task}-{data}-s{spec.seed}-n{spec.demos}-k{steps}-{'+'.join(spec.views)}{rot}"
 
 
 def run_cell(spec: ExperimentSpec, data: str, say: Progress = lambda _: None) -> CellResult:
     """Run (or continue) one cell through its stages (module docstring)."""
     config = preset("cpu")
+    if spec.view_rotation is not None:
+        config = config.replace(view_rotation_deg=spec.view_rotation)
     steps = config.steps if spec.steps is None else spec.steps
-    cell = spec.work / "cells" / _cell_name(spec, data, steps)
+    cell = spec.work / "cells" / _cell_name(spec, data, steps, config.view_rotation_deg)
     state = StageFile(cell / "state.json")
     store_dir = spec.work / "data"
     sets = [_record(spec, m, off, store_dir, say) for m, off in SOURCES[data]]
@@ -182,15 +203,17 @@ def run_cell(spec: ExperimentSpec, data: str, say: Progress = lambda _: None) ->
     if "processed" not in state.data:
         with EpisodeStore(store_dir) as store:
             records = [store.get(e["id"]) for e in episodes if e["success"] is not False]
-            summary = build_dataset(store, records, cell / "dataset", workers=1)
+            summary = build_dataset(store, records, cell / "dataset", workers=1,
+                                    views=list(spec.views))  # fmt: skip
         state.data["processed"] = {"episodes": summary["episodes"],
                                    "modalities": summary["modalities"]}  # fmt: skip
         state.save()
         say(f"{cell.name}: processed {summary['episodes']} episodes {summary['modalities']}")
     if "trained" not in state.data:
         run = cell / "run"
-        result = train(TrainOptions(cell / "dataset", run, config, steps=steps, seed=spec.seed,
-                                    device="cpu", resume=(run / STATE_FILE).exists()))  # fmt: skip
+        opts = TrainOptions(cell / "dataset", run, config, steps=steps, seed=spec.seed,
+                            device=spec.device, resume=(run / STATE_FILE).exists())  # fmt: skip
+        result = train(opts)
         state.data["trained"] = {"steps": result.steps_done, "final_loss": result.final_loss,
                                  "modalities": result.modalities}  # fmt: skip
         state.save()

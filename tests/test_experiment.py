@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
 from learning import experiment
@@ -24,6 +26,8 @@ def test_recording_and_evaluation_seeds_are_disjoint(tmp_path):
     assert len(recorded) == 200 and not recorded & evaluated
     with pytest.raises(ValueError, match="unknown data kind"):
         ExperimentSpec("pickplace", 2, 0, 1, tmp_path, data=("vr",))
+    with pytest.raises(ValueError, match="views must be ext and/or ego"):
+        ExperimentSpec("pickplace", 2, 0, 1, tmp_path, views=("ext", "ext"))
 
 
 class StageInterruptedError(RuntimeError):
@@ -65,6 +69,10 @@ def test_an_interrupted_cell_continues_without_recomputing_finished_stages(tmp_p
     for p, (mtime, data) in kept.items():
         assert (p.stat().st_mtime_ns, p.read_bytes()) == (mtime, data), p
     assert result.rollouts == 1 and set(result.used) == {"robot"} and result.used["robot"] <= 2
+    # the default policy sees the external camera only; no egocentric image was rendered
+    manifest = json.loads((cell / "dataset" / "manifest.json").read_text())
+    assert manifest["views"] == ["ext"] and cell.name.endswith("-ext")
+    assert recordings.name.endswith("-noego.json")
     assert result.collection_s > 0 and 0.0 <= result.ci95[0] <= result.ci95[1] <= 1.0
 
     # a third run recomputes nothing at all
