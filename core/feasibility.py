@@ -189,6 +189,24 @@ class FeasibilityMonitor:
             self._branch = roots[0][nearest]
         self._commit(self._judge_static(T, qv, self._branch, roots), T)
 
+    def hold_at(self, q: object) -> None:
+        """While not tracking, hold configuration q [rad] instead of the last feasible one:
+        the hand must come back to q's pose to resume. For teleoperation, where the robot is
+        the real arm and stopped short of the hand's last target (commands are rate-limited),
+        the operator comes back to where they see the arm, not to a target it never reached.
+        No effect while tracking (the held q is then the shown one)."""
+        qv = as_vector(q, 6, "q")
+        if self._state is FeasibilityState.TRACKING:
+            return
+        if np.any(qv < Q_MIN) or np.any(qv > Q_MAX):
+            raise ValueError(f"q {qv.tolist()} is outside the joint limits [{Q_MIN}, {Q_MAX}]")
+        T = joint_frames(qv)[6] @ self.tcp
+        roots = self._roots(T, qv)
+        branch = self._branch
+        if roots[0]:
+            branch = roots[0][int(np.argmin(np.max(np.abs(roots[1] - qv), axis=1)))]
+        self._commit(self._judge_static(T, qv, branch, roots), T)
+
     def set_environment(self, env: Environment | None) -> None:
         """Use ``env`` for environment collision from now on (None: no environment)."""
         if env is not None and not isinstance(env, Environment):

@@ -586,6 +586,10 @@ class LiveSession:
             self._apply_gestures(gestures, sample)
             result = self._track(sample)
             if self.teleop is not None:  # the hand drives the real arm, through the gate
+                if result.state != "tracking":
+                    # paused: the operator comes back to the arm they watch, which stopped
+                    # short of the last target (sessions.teleop); resume there
+                    self.tracker.hold_at(self.teleop.measured_q())
                 result = self.teleop.drive(result, t, self._teleop_hold())
             self._last_result = result
             ego = self.devices.headset.read_image()

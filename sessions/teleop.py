@@ -9,7 +9,10 @@ followed late, not refused), then passes ``core.safety.SafetyGate`` (the deploym
 limits, speed, lead, table plane, workspace box, self-collision, and the depth environment when
 one is set). A refused command is not sent: the arm holds where it is and the sample reports
 ``infeasible`` with reason ``safety:<reason>``, so recording pauses and the operator, watching
-the arm, comes back to it; after an ``environment_collision`` the arm stays until the hand's
+the arm, comes back to it. When the IK tracker itself pauses (speed, limits, collision of the
+hand's target), it holds the measured arm, not its last target: commands lag that target, so the
+arm stopped short of it, and the operator comes back to the arm they see; after an
+``environment_collision`` the arm stays until the hand's
 target is out of the cloud or back at the arm. The gripper follows the binary pinch command.
 
 The environment is the external camera's depth with the measured robot removed
@@ -103,6 +106,10 @@ class TeleopDriver:
         state = self.robot.read_state()
         self._states.append(state)
         return state
+
+    def measured_q(self) -> FloatArray:
+        """The arm's joints now [rad] (read from it)."""
+        return np.asarray(self._read_state().q, dtype=np.float64)
 
     def _state_at(self, t_ns: int) -> RobotState:
         """The measured state nearest ``t_ns`` [ns, session clock], this one's reading included."""

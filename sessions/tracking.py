@@ -66,6 +66,7 @@ class Tracker(Protocol):
                         voxel: float, held: Sequence[Any] = ...) -> None: ...  # fmt: skip
     def force_stale(self, t_ns: int) -> tuple[FeasibilityEvent, ...]: ...
     def base_moved(self) -> None: ...
+    def hold_at(self, q: FloatArray) -> None: ...
 
 
 class _Common:
@@ -127,6 +128,9 @@ class HandTracker(_Common):
         return ()
 
     def base_moved(self) -> None:
+        return None
+
+    def hold_at(self, q: FloatArray) -> None:
         return None
 
 
@@ -224,6 +228,11 @@ class RobotTracker(_Common):
                                              reason=FeasibilityReason.STALE.value,
                                              recording_allowed=False)  # fmt: skip
         return r.events
+
+    def hold_at(self, q: FloatArray) -> None:
+        """While paused, hold ``q`` (the measured arm in teleoperation; see
+        FeasibilityMonitor.hold_at)."""
+        self.monitor.hold_at(q)
 
     def base_moved(self) -> None:
         """The base moved under a fixed hand: the target jumps, so start tracking afresh."""

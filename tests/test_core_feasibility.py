@@ -331,3 +331,28 @@ def test_table_plane_from_calibration_is_an_environment_collision() -> None:
         FeasibilityConfig(table_z=float("nan"))
     with pytest.raises(ValueError, match="table_exempt_links"):
         FeasibilityConfig(table_z=0.0, table_exempt_links=("plinth",))
+
+
+def test_hold_at_moves_the_realign_target_to_the_given_arm() -> None:
+    """Teleoperation: the arm stopped short of the hand's last target, and the operator comes
+    back to the arm. hold_at makes that the pose to come back to; the old target no longer is."""
+    clock = Clock()
+    mon = FeasibilityMonitor()
+    q0 = Q_HOME.copy()
+    mon.step(_pose(q0), clock())
+    ahead = q0 + np.array([0.6, 0.0, 0.0, 0.0, 0.0, 0.0])  # a jump: over the speed limit
+    r = mon.step(_pose(ahead), clock())
+    assert r.state is INFEASIBLE and r.reason is FeasibilityReason.SPEED_LIMIT
+    arm = q0 + np.array([-0.15, 0.05, 0.0, 0.0, 0.0, 0.0])  # where the real arm stopped
+    mon.hold_at(arm)
+    assert np.allclose(mon.step(_pose(q0), clock()).q, arm)  # the old held pose: no resume
+    assert mon.state is not TRACKING
+    for _ in range(3):
+        r = mon.step(_pose(arm), clock())
+    assert r.state is TRACKING and np.allclose(r.q, arm, atol=1e-6)
+    # while tracking it changes nothing
+    mon.hold_at(q0)
+    assert np.allclose(mon.step(_pose(arm), clock()).q, arm, atol=1e-6)
+    with pytest.raises(ValueError, match="joint limits"):
+        mon.step(_pose(ahead), clock())
+        mon.hold_at(np.full(6, 10.0))

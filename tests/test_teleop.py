@@ -160,3 +160,22 @@ def test_the_teleoperator_waits_for_the_lagging_arm_and_brings_back_its_overshoo
     assert slow.lag_s > quick.lag_s + 0.1
     # free-space moves stopped late took the arm past their target: it was brought back
     assert quick.corrections > 0 and slow.corrections > 0
+
+
+def test_a_tracker_pause_in_teleop_resumes_where_the_arm_stopped(tmp_path, monkeypatch):
+    """Seed 2: the hand outruns the IK speed limit 4 s in. The arm, rate-limited, stopped short
+    of the hand's last target; the teleoperator comes back to the arm they watch. The take must
+    resume there (it used to wait at the never-reached target until it was abandoned)."""
+    pauses = []
+    real = TaskOperator.on_feedback
+
+    def seen(self, feedback):  # type: ignore[no-untyped-def]
+        if feedback.reason == "speed_limit" and pauses[-1:] != [feedback.state.value]:
+            pauses.append(feedback.state.value)
+        return real(self, feedback)
+
+    monkeypatch.setattr(TaskOperator, "on_feedback", seen)
+    (r,) = record_episodes("pickplace", 1, modality="teleop", seed=2, data_dir=str(tmp_path),
+                           images=False)  # fmt: skip
+    assert pauses, "the take no longer pauses on the speed limit: pick a seed that does"
+    assert r.human_success and r.record.duration_s > 5.0
