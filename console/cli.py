@@ -181,9 +181,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         os.environ["ARMIMIC_DATA_DIR"] = args.data_dir
     try:
         return int(args.func(args) or 0)
-    except BrokenPipeError:  # `armimic ... | head`: the reader left; no traceback, no retry
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 141
+    except BrokenPipeError as exc:
+        try:  # `armimic ... | head`: the reader of stdout left; no traceback, no retry
+            sys.stdout.flush()
+        except BrokenPipeError:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            return 141
+        return fail(args, _describe(exc))  # another pipe (a device's, a worker's) broke
     except (ConfigError, DeviceError, SessionsError, ValueError, OSError, ImportError) as exc:
         return fail(args, _describe(exc))
     except KeyboardInterrupt:

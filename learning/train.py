@@ -219,7 +219,7 @@ def train(opts: TrainOptions, progress: Progress | None = None) -> TrainResult:
         # the views come from the dataset (checked below), not from the preset
         if saved.architecture() != c.replace(n_views=saved.n_views).architecture():
             raise ConfigMismatchError(f"--resume: {out} was trained with another config")
-        c = saved.replace(steps=c.steps)
+        c = saved.replace(steps=c.steps)  # its training settings too (view rotation, jitter)
     elif (out / STATE_FILE).exists():
         raise FileExistsError(f"{out} already holds a run; pass --resume or choose another --out")
     data = ChunkDataset(

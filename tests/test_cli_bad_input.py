@@ -254,3 +254,27 @@ def test_the_parser_class_is_everywhere() -> None:
     """JSON usage errors and the defaults formatter reach commands added later for free."""
     for _, parser in COMMANDS:
         assert isinstance(parser, ArgumentParser)
+
+
+def test_another_broken_pipe_is_a_one_line_error_not_a_silent_exit(monkeypatch, capsys) -> None:
+    """Only a closed stdout is the reader leaving (exit 141, silent); a device's or a worker's
+    pipe breaking is an error to report."""
+    from console import cli
+
+    def boom(args):  # type: ignore[no-untyped-def]
+        raise BrokenPipeError(32, "Broken pipe: the robot's control process went away")
+
+    real = cli.build_parser
+
+    def patched():  # type: ignore[no-untyped-def]
+        parser = real()
+        sub = next(a for a in parser._actions if a.dest == "command" or a.choices)
+        sub.choices["doctor"].set_defaults(func=boom)
+        return parser
+
+    monkeypatch.setattr(cli, "build_parser", patched)
+    code = cli.main(["doctor", "--json"])
+    err = capsys.readouterr()
+    assert code == 2
+    line = json.loads((err.out or err.err).strip().splitlines()[-1])
+    assert "control process went away" in line["error"]

@@ -353,6 +353,7 @@ def test_hold_at_moves_the_realign_target_to_the_given_arm() -> None:
     # while tracking it changes nothing
     mon.hold_at(q0)
     assert np.allclose(mon.step(_pose(arm), clock()).q, arm, atol=1e-6)
+    mon.step(_pose(ahead), clock())
+    assert mon.state is not TRACKING
     with pytest.raises(ValueError, match="joint limits"):
-        mon.step(_pose(ahead), clock())
         mon.hold_at(np.full(6, 10.0))

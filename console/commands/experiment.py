@@ -16,6 +16,7 @@ from sessions.paths import data_dir
 def cmd_experiment(args: argparse.Namespace) -> int:
     from learning.act import preset
     from learning.experiment import DATA_KINDS, CellResult, ExperimentSpec, run_experiment, table
+    from learning.train import pick_device
 
     work = Path(args.work) if args.work else data_dir(args.data_dir) / "experiments"
     try:
@@ -26,7 +27,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
                               view_rotation=args.view_rotation, device=args.device)  # fmt: skip
         if args.view_rotation is not None:
             preset("cpu").replace(view_rotation_deg=args.view_rotation)  # checks the range
-    except ValueError as exc:
+        pick_device(args.device)  # before hours of recording, not after
+    except (ValueError, RuntimeError) as exc:
         return fail(args, str(exc))
     if args.threads:
         import torch

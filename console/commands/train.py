@@ -79,9 +79,18 @@ def run(args: argparse.Namespace) -> int:
         pick_device(args.device)
     except ValueError as exc:
         return fail(args, f"--device {args.device}: {exc}")
+    out = resolve(args.out, runs_dir(root))
+    from learning.checkpoint import MODEL_FILE, read_config
+
+    if args.resume and args.view_rotation is not None and (out / MODEL_FILE).exists():
+
+        saved = read_config(out).view_rotation_deg
+        if saved != args.view_rotation:
+            return fail(args, f"--view-rotation {args.view_rotation}: {out} was trained with "
+                        f"{saved:g} deg and a resumed run keeps it; drop the option")  # fmt: skip
     opts = TrainOptions(
         dataset=resolve(args.dataset, datasets_dir(root)),
-        out=resolve(args.out, runs_dir(root)),
+        out=out,
         config=config,
         steps=args.steps,
         resume=args.resume,

@@ -47,7 +47,11 @@ def _normal_scheduling() -> Iterator[None]:
     """Keep the calling thread on the scheduler it had. SVT-AV1, run as root, switches the
     thread that starts its encoder to real-time SCHED_FIFO 99 and leaves it there; everything
     the process starts afterwards (a browser, a trainer) would inherit it and could starve
-    the machine (seen: headless Chromium spinning both cores at real-time priority)."""
+    the machine (seen: headless Chromium spinning both cores at real-time priority). A no-op
+    where the OS has no such call (macOS)."""
+    if not hasattr(os, "sched_getscheduler"):
+        yield
+        return
     policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
     try:
         yield
