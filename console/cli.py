@@ -13,6 +13,7 @@ import json
 import logging
 import os
 import pkgutil
+import select
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -161,6 +162,24 @@ def emit(args: argparse.Namespace, payload: object, text: str) -> None:
         print(text)
 
 
+def _stdout_gone() -> bool:
+    """True when stdout is a pipe whose reader has left. A failed print may have dropped what
+    it buffered, so a second flush can succeed: the pipe itself is asked too (poll reports
+    POLLERR on a pipe's write end once it has no reader)."""
+    try:
+        sys.stdout.flush()
+    except BrokenPipeError:
+        return True
+    except (OSError, ValueError):
+        pass
+    try:
+        poller = select.poll()
+        poller.register(sys.stdout.fileno(), select.POLLOUT)
+        return any(ev & select.POLLERR for _, ev in poller.poll(0))
+    except (AttributeError, OSError, ValueError):  # no poll (Windows), stdout not a file
+        return False
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     ArgumentParser.json_errors = "--json" in argv
@@ -182,9 +201,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except BrokenPipeError as exc:
-        try:  # `armimic ... | head`: the reader of stdout left; no traceback, no retry
-            sys.stdout.flush()
-        except BrokenPipeError:
+        if _stdout_gone():  # `armimic ... | head`: the reader of stdout left; no traceback
             os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
             return 141
         return fail(args, _describe(exc))  # another pipe (a device's, a worker's) broke

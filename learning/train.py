@@ -260,7 +260,8 @@ def train(opts: TrainOptions, progress: Progress | None = None) -> TrainResult:
     if c.view_rotation_deg > 0 and not np.isfinite(np.stack(data.intrinsics)).all():
         raise ConfigMismatchError(
             f"{opts.dataset}: view rotation needs each view's intrinsics, and this dataset was "
-            "processed before they were recorded: run armimic process again"
+            "processed before they were recorded: run armimic process again (or train with "
+            "--view-rotation 0)"
         )
     gen = torch.Generator().manual_seed(opts.seed + rank)
     torch.manual_seed(opts.seed)

@@ -32,7 +32,7 @@ def tiny_checkpoint(root: Path) -> Path:
     eps = [synthetic_episode(f"e{i}", steps=25, hw=(96, 128), seed=i) for i in range(3)]
     write_dataset(root / "ds", eps, 10.0)
     run = root / "run"
-    config = preset("cpu").replace(batch_size=2)
+    config = preset("cpu").replace(batch_size=2, view_rotation_deg=0.0)  # synthetic: no intrinsics
     train(TrainOptions(root / "ds", run, config, steps=1, save_every=1, log_every=1))
     return run
 

@@ -71,7 +71,7 @@ def test_an_interrupted_cell_continues_without_recomputing_finished_stages(tmp_p
     assert result.rollouts == 1 and set(result.used) == {"robot"} and result.used["robot"] <= 2
     # the default policy sees the external camera only; no egocentric image was rendered
     manifest = json.loads((cell / "dataset" / "manifest.json").read_text())
-    assert manifest["views"] == ["ext"] and cell.name.endswith("-ext")
+    assert manifest["views"] == ["ext"] and cell.name.endswith("-ext-rot3")  # the cpu preset's
     assert recordings.name.endswith("-noego.json")
     assert result.collection_s > 0 and 0.0 <= result.ci95[0] <= result.ci95[1] <= 1.0
 

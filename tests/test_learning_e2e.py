@@ -47,6 +47,8 @@ def test_train_save_resume_deploy(dataset, tmp_path, capsys, monkeypatch) -> Non
         "2",
         "--threads",
         "1",
+        "--view-rotation",  # synthetic images are no camera's: no intrinsics to turn them by
+        "0",
     ]
     assert main([*args, "--steps", "3", "--json"]) == 0
     lines = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
@@ -88,8 +90,8 @@ def test_train_and_evaluate_return_results_not_dicts(dataset, tmp_path) -> None:
     from learning.train import TrainOptions, TrainResult, train
 
     seen = []
-    opts = TrainOptions(dataset, tmp_path / "r", preset("cpu").replace(batch_size=2), steps=2,
-                        log_every=1, save_every=2)  # fmt: skip
+    config = preset("cpu").replace(batch_size=2, view_rotation_deg=0.0)  # synthetic: no intrinsics
+    opts = TrainOptions(dataset, tmp_path / "r", config, steps=2, log_every=1, save_every=2)
     result = train(opts, seen.append)
     assert isinstance(result, TrainResult) and result.steps_done == 2
     assert result.run == tmp_path / "r" and result.final_loss == seen[-1].loss

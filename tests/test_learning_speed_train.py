@@ -24,6 +24,7 @@ torch.set_num_threads(1)
 TINY = preset("cpu").replace(
     image_hw=(32, 32), chunk_size=4, backbone_width=8, hidden_dim=32, dim_feedforward=64,
     nheads=4, enc_layers=1, dec_layers=1, keypoints=0, batch_size=2,
+    view_rotation_deg=0.0,  # synthetic images are no camera's: no intrinsics to turn them by
 )  # fmt: skip
 
 

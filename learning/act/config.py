@@ -167,7 +167,8 @@ PAPER = ACTConfig()
 #: 3x4 map was too coarse to place a grasp within the gripper's ~2 cm tolerance), hidden 128,
 #: 2 encoder / 2 decoder layers. Chunk 40 dataset steps
 #: (4 s at 10 Hz = 100 control steps at 25 Hz). lr is higher than the paper's because nothing is
-#: pretrained and the run is ~100x shorter.
+#: pretrained and the run is ~100x shorter. View rotation 3 deg: from 100 mock demos it took
+#: pick-place from 42 % to about 75 % on 40 unseen rollouts (docs/experiments.md).
 CPU = ACTConfig(
     chunk_size=40,
     image_hw=(96, 128),
@@ -186,6 +187,7 @@ CPU = ACTConfig(
     lr_backbone=3e-4,
     batch_size=16,
     steps=9000,
+    view_rotation_deg=3.0,
 )
 
 PRESETS: dict[str, ACTConfig] = {"paper": PAPER, "cpu": CPU}
