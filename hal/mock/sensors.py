@@ -141,4 +141,4 @@ def colorize_depth(
     u8 = np.clip(255.0 * (1.0 - z / max_m), 0, 255).astype(np.uint8)
     rgb = cv2.cvtColor(cv2.applyColorMap(u8, cv2.COLORMAP_TURBO), cv2.COLOR_BGR2RGB)
     rgb[depth == 0] = 0
-    return rgb
+    return rgb.astype(np.uint8, copy=False)  # opencv 5's stubs type it as any numeric array
