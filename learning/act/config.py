@@ -168,7 +168,8 @@ PAPER = ACTConfig()
 #: 2 encoder / 2 decoder layers. Chunk 40 dataset steps
 #: (4 s at 10 Hz = 100 control steps at 25 Hz). lr is higher than the paper's because nothing is
 #: pretrained and the run is ~100x shorter. View rotation 3 deg: from 100 mock demos it took
-#: pick-place from 42 % to about 75 % on 40 unseen rollouts (docs/experiments.md).
+#: pick-place from 42 % to 75 % on 40 unseen rollouts; from 50, no measurable change
+#: (docs/experiments.md).
 CPU = ACTConfig(
     chunk_size=40,
     image_hw=(96, 128),
