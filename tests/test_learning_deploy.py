@@ -187,13 +187,11 @@ def test_camera_frame_state_and_pose_targets_use_the_live_calibration(rig) -> No
     chunk = np.repeat(v[None], 4, 0)
     q = pose_targets(chunk, obs, "camera")
     assert np.allclose(q[:, :6], obs.robot.q, atol=1e-6) and np.allclose(q[:, 6], v[-1])
-    # read as base-frame poses the same numbers are somewhere else entirely (or out of reach)
-    try:
-        wrong = pose_targets(chunk, obs, "base")
-    except ValueError as exc:
-        assert "no IK solution" in str(exc)
-    else:
-        assert not np.allclose(wrong[:, :6], obs.robot.q, atol=1e-3)
+    # read as base-frame poses the same numbers are somewhere else entirely: for this scene
+    # (seed 3) 0.8 m from the base, out of the arm's reach
+    assert np.linalg.norm(v[features.POS]) > 0.6
+    with pytest.raises(ValueError, match=r"TCP pose 1 of 4 in its chunk has no IK solution"):
+        pose_targets(chunk, obs, "base")
     # a pose the arm cannot reach stops the chunk with where it was, not a NaN further on
     far = chunk.copy()
     far[2, features.POS] += (0.0, 0.0, 2.0)  # 2 m further along the camera's optical axis
