@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import threading
-import time
 
 from hal.base import RgbdCamera
-from hal.errors import DeviceConnectionError, DeviceNotConnectedError, DeviceTimeoutError
+from hal.errors import DeviceNotConnectedError
+from hal.latest import LatestFrame
 from hal.realsense.config import RealSenseConfig
 from hal.realsense.stream import RealSenseStream
 from hal.types import CameraIntrinsics, RgbdFrame
@@ -28,10 +28,7 @@ class RealSenseCamera(RgbdCamera):
         self._stream: RealSenseStream | None = None
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
-        self._cond = threading.Condition()
-        self._latest: RgbdFrame | None = None
-        self._failure: str | None = None
-        self._ended = False
+        self._latest: LatestFrame[RgbdFrame] = LatestFrame()
 
     @property
     def intrinsics(self) -> CameraIntrinsics:
@@ -59,7 +56,7 @@ class RealSenseCamera(RgbdCamera):
         stream.start()
         self._stream = stream
         self._stop.clear()
-        self._latest, self._failure, self._ended = None, None, False
+        self._latest.reset()
         self._thread = threading.Thread(
             target=self._read_loop, name="realsense-reader", daemon=True
         )
@@ -72,16 +69,12 @@ class RealSenseCamera(RgbdCamera):
                 frame = stream.poll(self.config.frame_timeout_s)
                 ended = frame is None and stream.ended
             except RuntimeError as exc:  # the SDK's error for a device that went away
-                with self._cond:
-                    self._failure = f"{stream.source}: streaming stopped: {exc}"
-                    self._cond.notify_all()
+                self._latest.finish(failure=f"{stream.source}: streaming stopped: {exc}")
                 return
-            with self._cond:
-                if frame is not None:
-                    self._latest = frame
-                self._ended = ended
-                self._cond.notify_all()
+            if frame is not None:
+                self._latest.put(frame)
             if ended:
+                self._latest.finish(ended=True)
                 return
 
     def _disconnect(self) -> None:
@@ -96,22 +89,6 @@ class RealSenseCamera(RgbdCamera):
     def read_latest(self, max_age_s: float = 0.2) -> RgbdFrame:
         """Newest frame no older than ``max_age_s`` [s], waiting up to that long for one."""
         self._require_connected()
-        deadline = time.monotonic() + max_age_s
-        with self._cond:
-            while True:
-                latest = self._latest
-                if latest is not None and time.monotonic_ns() - latest.t_ns <= max_age_s * 1e9:
-                    return latest
-                if self._failure is not None:
-                    raise DeviceConnectionError(self._failure)
-                if self._ended:
-                    raise DeviceTimeoutError(
-                        f"{self._started_stream().source}: playback has ended "
-                        "(set playback_repeat = true to loop it)"
-                    )
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:
-                    raise DeviceTimeoutError(
-                        f"{self._started_stream().source}: no frame newer than {max_age_s} s"
-                    )
-                self._cond.wait(remaining)
+        source = self._started_stream().source
+        return self._latest.read(max_age_s, source, f"{source}: playback has ended "
+                                 "(set playback_repeat = true to loop it)")  # fmt: skip

@@ -17,7 +17,8 @@ import cv2
 import numpy as np
 
 from hal.base import Camera
-from hal.errors import DeviceConnectionError, DeviceTimeoutError
+from hal.errors import DeviceConnectionError
+from hal.latest import LatestFrame
 from hal.types import ColorFrame
 from hal.uvc.config import UvcConfig
 
@@ -31,10 +32,7 @@ class UvcCamera(Camera):
         self._cap: cv2.VideoCapture | None = None
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
-        self._cond = threading.Condition()
-        self._latest: ColorFrame | None = None
-        self._failure: str | None = None
-        self._ended = False
+        self._latest: LatestFrame[ColorFrame] = LatestFrame()
 
     @property
     def source(self) -> str:
@@ -65,7 +63,7 @@ class UvcCamera(Camera):
     def _connect(self) -> None:
         self._cap = self._open()
         self._stop.clear()
-        self._latest, self._failure, self._ended = None, None, False
+        self._latest.reset()
         self._thread = threading.Thread(target=self._read_loop, name="uvc-reader", daemon=True)
         self._thread.start()
 
@@ -95,13 +93,14 @@ class UvcCamera(Camera):
                         cap.set(cv2.CAP_PROP_POS_FRAMES, 0)
                         rewound = True
                         continue
-                    self._finish(ended=True, failure=None if n else
-                                 f"{self.source}: the video file holds no frame")  # fmt: skip
+                    empty = f"{self.source}: the video file holds no frame"
+                    self._latest.finish(ended=True, failure=None if n else empty)
                     return
                 failures += 1
                 if failures > self.config.reconnect_attempts:
-                    self._finish(False, f"{self.source}: no frame after {failures} attempts "
-                                        "(unplugged, or taken by another program?)")  # fmt: skip
+                    self._latest.finish(failure=f"{self.source}: no frame after {failures} "
+                                                "attempts (unplugged, or taken by another "
+                                                "program?)")  # fmt: skip
                     return
                 reopened = self._reopen(cap)
                 if reopened is None:
@@ -115,9 +114,7 @@ class UvcCamera(Camera):
             frame = self._frame(bgr, time.monotonic_ns(), n)
             if frame is None:
                 return
-            with self._cond:
-                self._latest = frame
-                self._cond.notify_all()
+            self._latest.put(frame)
 
     def _reopen(self, cap: cv2.VideoCapture) -> cv2.VideoCapture | None:
         cap.release()
@@ -126,7 +123,7 @@ class UvcCamera(Camera):
             self._cap = self._open()
         except DeviceConnectionError as exc:
             self._cap = None
-            self._finish(False, f"{exc} (reconnecting)")
+            self._latest.finish(failure=f"{exc} (reconnecting)")
             return None
         return self._cap
 
@@ -134,34 +131,16 @@ class UvcCamera(Camera):
         k = self.config.intrinsics
         h, w = bgr.shape[:2]
         if k is not None and (k.height, k.width) != (h, w):
-            self._finish(False, f"{self.source}: frames are {w}x{h} but the configured "
-                                f"intrinsics are for {k.width}x{k.height}")  # fmt: skip
+            self._latest.finish(failure=f"{self.source}: frames are {w}x{h} but the configured "
+                                        f"intrinsics are for {k.width}x{k.height}")  # fmt: skip
             return None
         rgb = np.asarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), dtype=np.uint8)
         return ColorFrame(rgb, k, t_ns, str(self.config.source), n)
-
-    def _finish(self, ended: bool, failure: str | None) -> None:
-        with self._cond:
-            self._ended, self._failure = ended, failure
-            self._cond.notify_all()
 
     def read_latest(self, max_age_s: float = 0.2) -> ColorFrame:
         """Newest frame no older than ``max_age_s`` [s], waiting up to that long for one.
         DeviceConnectionError: the source broke (reconnecting failed); DeviceTimeoutError: no
         fresh frame, or a video file has ended (``loop = false``)."""
         self._require_connected()
-        deadline = time.monotonic() + max_age_s
-        with self._cond:
-            while True:
-                latest = self._latest
-                if latest is not None and time.monotonic_ns() - latest.t_ns <= max_age_s * 1e9:
-                    return latest
-                if self._failure is not None:
-                    raise DeviceConnectionError(self._failure)
-                if self._ended:
-                    raise DeviceTimeoutError(f"{self.source}: the video file has ended "
-                                             "(set loop = true to repeat it)")  # fmt: skip
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:
-                    raise DeviceTimeoutError(f"{self.source}: no frame newer than {max_age_s} s")
-                self._cond.wait(remaining)
+        return self._latest.read(max_age_s, self.source, f"{self.source}: the video file has "
+                                 "ended (set loop = true to repeat it)")  # fmt: skip
