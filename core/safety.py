@@ -12,7 +12,7 @@ of the robot, see ``sessions.robot_environment``). The caller stops the robot on
 from __future__ import annotations
 
 import enum
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -117,13 +117,16 @@ class SafetyConfig:
 
 @dataclass(frozen=True)
 class SafetyDecision:
-    """ok: the command may be sent; otherwise reason and a human-readable detail."""
+    """ok: the command may be sent; otherwise reason and a human-readable detail.
+    clearance: per-link clearance [m] of q to the environment, when the gate checked it (empty
+    when it has none, or refused q before reaching that check)."""
 
     ok: bool
     q: FloatArray
     reason: SafetyReason | None = None
     detail: str = ""
     t_ns: int = 0
+    clearance: Mapping[str, float] = field(default_factory=dict)
 
 
 def _worst(excess: FloatArray) -> str:
@@ -190,10 +193,16 @@ class SafetyGate:
         self._last_cmd = None
 
     def refuse(
-        self, q: FloatArray, reason: SafetyReason, detail: str, t_ns: int = 0
+        self,
+        q: FloatArray,
+        reason: SafetyReason,
+        detail: str,
+        t_ns: int = 0,
+        clearance: Mapping[str, float] | None = None,
     ) -> SafetyDecision:
         """Record a refusal (also for reasons found outside the gate: stale data, stop request)."""
-        d = SafetyDecision(False, np.asarray(q, np.float64), reason, detail, t_ns)
+        d = SafetyDecision(False, np.asarray(q, np.float64), reason, detail, t_ns,
+                           dict(clearance or {}))  # fmt: skip
         self.refusals.append(d)
         self._last_cmd = None
         if self.on_refusal:
@@ -244,6 +253,7 @@ class SafetyGate:
             return self.refuse(q, *hard, t_ns)
         if self.self_collision is not None and self.self_collision.in_collision(q):
             return self.refuse(q, SafetyReason.SELF_COLLISION, "commanded q self-collides", t_ns)
+        clearance: Mapping[str, float] = {}
         if self.environment is not None:
             clearance, hit = self.environment.query(q, 0.0)
             if hit:
@@ -254,6 +264,7 @@ class SafetyGate:
                     f"{link} {-1e3 * clearance[link]:.1f} mm into the depth cloud at the "
                     f"commanded q",
                     t_ns,
+                    clearance,
                 )
         self._last_cmd = q
-        return SafetyDecision(True, q, t_ns=t_ns)
+        return SafetyDecision(True, q, t_ns=t_ns, clearance=dict(clearance))

@@ -146,10 +146,11 @@ class TeleopDriver:
             self._last_sent = None
             self.last = TeleopCommand(None, decision)
             self._blocked = decision.reason is SafetyReason.ENVIRONMENT_COLLISION
-            return _refused(result, decision.reason.value if decision.reason else "refused")
+            return _refused(_with_clearance(result, decision),
+                            decision.reason.value if decision.reason else "refused")  # fmt: skip
         self._last_sent = np.asarray(self.robot.servo_j(decision.q), dtype=np.float64)
         self.last = TeleopCommand(self._last_sent, decision)
-        return result
+        return _with_clearance(result, decision)
 
     def _target_clear(self, q: FloatArray, q_now: FloatArray) -> bool:
         """Whether the hand's target q is out of the cloud, or back at the arm (REALIGN_RAD)."""
@@ -164,6 +165,14 @@ class TeleopDriver:
         out = ref + np.clip(q - ref, -step, step)
         lead = RATE_LIMIT * g.max_deviation
         return np.asarray(q_now + np.clip(out - q_now, -lead, lead), dtype=np.float64)
+
+
+def _with_clearance(result: TrackResult, decision: SafetyDecision) -> TrackResult:
+    """``result`` with the gate's clearance of the command it checked (the arm's own: a teleop
+    tracker checks no environment, the gate does), when the gate got that far."""
+    if not decision.clearance:
+        return result
+    return dataclasses.replace(result, clearance=dict(decision.clearance))
 
 
 def _refused(result: TrackResult, why: str) -> TrackResult:

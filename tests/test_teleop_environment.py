@@ -48,12 +48,15 @@ def _penetration(world: MockWorld, lo: np.ndarray, hi: np.ndarray) -> float:
     return deepest
 
 
-def _run(session: LiveSession, world: MockWorld, ticks: int) -> list[str | None]:
+def _run(session: LiveSession, world: MockWorld, ticks: int,
+         clearances: list[dict[str, float]] | None = None) -> list[str | None]:  # fmt: skip
     reasons = []
     for _ in range(ticks):
         session.tick()
         status = session.status()
         reasons.append(status.reason if status.state != "tracking" else None)
+        if clearances is not None and status.track is not None:
+            clearances.append(dict(status.track.clearance))
         if world.operator.done and session.capture is None:
             break
     return reasons
@@ -107,7 +110,8 @@ def test_a_normal_take_is_never_refused_and_its_environment_comes_from_the_depth
     session = LiveSession(dev, live_config(task="pickplace", modality="teleop",
                                            data_dir=str(tmp_path)))  # fmt: skip
     assert session.teleop is not None and not session.teleop.has_environment
-    reasons = _run(session, world, 72 * 60)
+    clearances: list[dict[str, float]] = []
+    reasons = _run(session, world, 72 * 60, clearances)
     session.stop_recording()
     assert world.success(), "the take ended with the block placed"
     assert session.finished and session.finished[0].modality == "teleop"
@@ -116,6 +120,11 @@ def test_a_normal_take_is_never_refused_and_its_environment_comes_from_the_depth
     assert isinstance(env, Environment)  # built by the session from the camera's frames
     points = np.asarray(env.points)
     assert len(points) > 1000 and np.abs(points[:, 2]).min() < 0.01  # the table top is in it
+    # the gate's clearance of the arm reaches the status (the Live screen's Clearance panel)
+    seen = [c for c in clearances if c]
+    assert len(seen) > len(clearances) // 2
+    assert set(GRIPPER_LINKS) <= set(seen[-1]) and all(d > 0.0 for d in seen[0].values())
+    assert min(min(c.values()) for c in seen) < 0.05  # near the block while grasping it
 
 
 def test_without_a_camera_calibration_the_teleop_arm_is_held_unless_no_environment(
