@@ -79,6 +79,8 @@ class DataInfo:
     #: Each view's camera pose in the robot base frame during the recordings (4x4), where
     #: known (the egocentric view: the head's optical frame); deployment checks its cameras.
     view_poses: Mapping[str, Pose] = field(default_factory=dict)
+    #: The tasks of the episodes it was trained on (checkpoints before: unknown, empty).
+    tasks: tuple[str, ...] = ()
 
     def view_pose(self, view: str) -> Pose | None:
         """``view_poses[view]``; for ``ext`` in checkpoints before view poses, T_base_cam."""
@@ -107,6 +109,7 @@ def save_model(run: Path, model: ACT, data: DataInfo, step: int) -> None:
         "gripper_feature": data.gripper_feature,
         "views": json.dumps(list(data.views)),
         "view_poses": json.dumps({v: [list(r) for r in T] for v, T in data.view_poses.items()}),
+        "tasks": json.dumps(list(data.tasks)),
         "step": str(step),
     }
     _atomic_save(dict(model.state_dict()), Path(run) / MODEL_FILE, meta)
@@ -118,6 +121,16 @@ def read_config(run: Path) -> ACTConfig:
         return ACTConfig.from_dict(json.loads(meta["config"]))
     except KeyError as exc:
         raise CheckpointError(f"{run}: checkpoint metadata lacks {exc}") from None
+
+
+def _tasks(meta: Mapping[str, str]) -> tuple[str, ...]:
+    return tuple(str(t) for t in json.loads(meta.get("tasks", "[]")))
+
+
+def read_tasks(run: Path) -> tuple[str, ...]:
+    """The tasks of the episodes RUN's policy was trained on (empty for checkpoints from before
+    they were recorded), read from the checkpoint's metadata without loading the model."""
+    return _tasks(_metadata(Path(run) / MODEL_FILE))
 
 
 def load_weights(model: ACT, run: Path) -> None:
@@ -159,6 +172,7 @@ def load_policy(run: Path, device: str | torch.device = "cpu") -> PolicyBundle:
             meta.get("gripper_feature", "opening"),
             tuple(str(v) for v in json.loads(meta.get("views", json.dumps(list(VIEWS))))),
             {str(v): pose_tuple(T) for v, T in json.loads(meta.get("view_poses", "{}")).items()},
+            _tasks(meta),
         )
     except KeyError as exc:
         raise CheckpointError(f"{run}: checkpoint metadata lacks {exc}") from None

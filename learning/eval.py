@@ -41,10 +41,11 @@ from hal.mock.headset import MockHeadset
 from hal.mock.objects import Holder, ObjectKind
 from hal.mock.robot import MockRobot
 from hal.mock.scene import TABLE_CENTER, TABLE_HALF
+from hal.mock.tasks import TASKS
 from hal.mock.world import MockWorld
 from hal.mock.world_config import WorldConfig
 from hal.types import FloatArray
-from learning.checkpoint import PolicyBundle, load_policy
+from learning.checkpoint import PolicyBundle, load_policy, read_tasks
 from learning.deploy.loop import DeployConfig
 from learning.deploy.runner import deploy_calibration
 from learning.deploy.session import camera_offset, make_loop, view_offsets
@@ -251,9 +252,24 @@ class EvalResult:
         return {**asdict(self), "checkpoint": str(self.checkpoint)}
 
 
+def policy_task(run: Path, task: str | None = None) -> str:
+    """The mock task to evaluate RUN's policy on: ``task`` when given, else the one it was
+    trained on (``pickplace`` for checkpoints from before the tasks were recorded). ValueError
+    when it was trained on several tasks, or on one the mock world does not have."""
+    if task is not None:
+        return task
+    tasks = read_tasks(run)
+    if not tasks:
+        return "pickplace"
+    if len(tasks) > 1 or tasks[0] not in TASKS:
+        raise ValueError(f"{run} was trained on {', '.join(tasks)} episodes: choose the mock "
+                         f"task to evaluate it on with --task ({', '.join(TASKS)})")  # fmt: skip
+    return tasks[0]
+
+
 def evaluate(
     run: Path,
-    task: str = "pickplace",
+    task: str | None = None,
     rollouts: int = 20,
     seed: int = 0,
     max_time_s: float = 40.0,
@@ -264,9 +280,11 @@ def evaluate(
     calibrations: Path | None = None,
 ) -> EvalResult:
     """Success rate over ``rollouts`` seeded rollouts; mean_time_s over the successful ones.
+    task: the mock task (None: the one the policy was trained on, ``policy_task``);
     calibrations: see ``run_rollout``."""
     if rollouts < 1:
         raise ValueError(f"rollouts must be >= 1, got {rollouts}")
+    task = policy_task(run, task)
     bundle = load_policy(run)
     results = []
     for i in range(rollouts):

@@ -92,6 +92,12 @@ def modality_counts(manifest: dict[str, Any]) -> dict[str, int]:
     return dict(sorted(Counter(str(r["modality"]) for r in rows).items()))
 
 
+def episode_tasks(manifest: dict[str, Any]) -> tuple[str, ...]:
+    """The tasks of a dataset's episodes (as ``modality_counts``), sorted; empty when unknown."""
+    rows = manifest.get("source_episodes") or manifest["episodes"]
+    return tuple(sorted({str(r["task"]) for r in rows if r.get("task")}))
+
+
 @dataclass(frozen=True)
 class TrainOptions:
     """dataset: processed dataset folder; out: run folder; steps: total optimiser steps (None:
@@ -241,6 +247,7 @@ def train(opts: TrainOptions, progress: Progress | None = None) -> TrainResult:
         data.gripper_feature,
         data.views,
         {v: pose_tuple(T) for v, T in data.view_poses.items()},
+        episode_tasks(data.manifest),
     )
     if c.n_views != len(data.views):  # the dataset's views decide (learning.dataset)
         if opts.resume:

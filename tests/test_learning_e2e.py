@@ -97,7 +97,7 @@ def test_train_and_evaluate_return_results_not_dicts(dataset, tmp_path) -> None:
     assert result.run == tmp_path / "r" and result.final_loss == seen[-1].loss
     assert [p.step for p in seen] == [1, 2] and seen[0].total_steps == 2
     assert json.loads(json.dumps(result.to_dict()))["run"] == str(tmp_path / "r")
-    ev = evaluate(tmp_path / "r", rollouts=1, max_time_s=0.4)
+    ev = evaluate(tmp_path / "r", "pickplace", rollouts=1, max_time_s=0.4)
     assert isinstance(ev, EvalResult) and ev.rollouts == 1 and ev.step == 2
     assert isinstance(ev.results[0], Rollout) and ev.success_rate in (0.0, 1.0)
     assert json.loads(json.dumps(ev.to_dict()))["results"][0]["seed"] == 0
@@ -109,3 +109,49 @@ def test_bad_dataset_and_checkpoint_give_clear_errors(dataset, tmp_path, capsys)
     assert rc == 2 and "e1.npz" in capsys.readouterr().err
     rc = main(["eval", "--checkpoint", str(tmp_path / "nothing"), "--rollouts", "1"])
     assert rc == 2 and "no checkpoint" in capsys.readouterr().err
+
+
+def test_a_checkpoint_knows_its_task_and_eval_defaults_to_it(tmp_path, capsys) -> None:
+    import dataclasses
+
+    from safetensors.torch import load_file, save_file
+
+    from learning.checkpoint import MODEL_FILE, read_tasks
+    from learning.eval import policy_task
+    from learning.train import TrainOptions, train
+
+    config = preset("cpu").replace(batch_size=2, view_rotation_deg=0.0)  # synthetic: no intrinsics
+    runs = {}
+    for name, tasks in (("stack", ["stack"] * 3), ("two", ["stack", "pickplace", "stack"]),
+                        ("synth", [None] * 3)):  # fmt: skip
+        eps = [synthetic_episode(f"e{i}", steps=25, hw=(96, 128), seed=i) for i in range(3)]
+        eps = [e if t is None else dataclasses.replace(e, task=t)
+               for e, t in zip(eps, tasks, strict=True)]  # fmt: skip
+        write_dataset(tmp_path / f"ds_{name}", eps, 10.0)
+        runs[name] = tmp_path / f"r_{name}"
+        train(TrainOptions(tmp_path / f"ds_{name}", runs[name], config, steps=1, save_every=1))
+    assert read_tasks(runs["stack"]) == ("stack",) and policy_task(runs["stack"]) == "stack"
+    assert read_tasks(runs["two"]) == ("pickplace", "stack")
+    for name in ("two", "synth"):  # several tasks, or one the mock world does not have
+        with pytest.raises(ValueError, match="--task"):
+            policy_task(runs[name])
+        assert policy_task(runs[name], "pickplace") == "pickplace"
+    # the CLI evaluates on the trained task by default, and warns when told another one
+    capsys.readouterr()
+    argv = ["eval", "--checkpoint", str(runs["stack"]), "--rollouts", "1", "--max-time", "0.3",
+            "--json"]  # fmt: skip
+    assert main(argv) == 0
+    out = capsys.readouterr()
+    assert json.loads(out.out)["task"] == "stack" and "warning" not in out.err
+    assert main([*argv, "--task", "pickplace"]) == 0
+    out = capsys.readouterr()
+    assert json.loads(out.out)["task"] == "pickplace"
+    assert "was trained on stack episodes; evaluating it on pickplace" in out.err
+    rc = main(["eval", "--checkpoint", str(runs["synth"]), "--rollouts", "1", "--json"])
+    assert rc == 2 and "--task" in json.loads(capsys.readouterr().out)["error"]
+    # a checkpoint from before tasks were recorded: pickplace, as eval always assumed
+    model = runs["stack"] / MODEL_FILE
+    with safe_open(str(model), framework="pt") as f:
+        meta = {k: v for k, v in (f.metadata() or {}).items() if k != "tasks"}
+    save_file(load_file(str(model)), str(model), meta)
+    assert read_tasks(runs["stack"]) == () and policy_task(runs["stack"]) == "pickplace"

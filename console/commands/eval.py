@@ -18,11 +18,17 @@ if TYPE_CHECKING:
 def run(args: argparse.Namespace) -> int:
     import torch
 
+    from learning.checkpoint import read_tasks
     from learning.deploy.loop import DeployConfig
     from learning.eval import evaluate
 
     torch.set_num_threads(args.threads)
     root = data_dir(args.data_dir)
+    run_dir = resolve(args.checkpoint, runs_dir(root))
+    trained = read_tasks(run_dir)
+    if args.task is not None and trained and args.task not in trained:
+        print(f"warning: {run_dir.name} was trained on {', '.join(trained)} episodes; "
+              f"evaluating it on {args.task}", file=sys.stderr, flush=True)  # fmt: skip
 
     def show(i: int, r: Rollout) -> None:
         line = {
@@ -41,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
         )
 
     result = evaluate(
-        resolve(args.checkpoint, runs_dir(root)),
+        run_dir,
         args.task,
         args.rollouts,
         args.seed,
@@ -63,8 +69,9 @@ def run(args: argparse.Namespace) -> int:
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("eval", help="closed-loop rollouts in the mock world")
     p.add_argument("--checkpoint", required=True, help="run folder or name under runs/")
-    p.add_argument("--task", default="pickplace", choices=["pickplace", "stack"],
-                   help="mock world task")
+    p.add_argument("--task", default=None, choices=["pickplace", "stack"],
+                   help="mock world task (default: the one the policy was trained on; "
+                        "pickplace for checkpoints that do not say)")
     p.add_argument("--rollouts", type=int, default=20, help="how many rollouts")
     p.add_argument("--seed", type=int, default=1000, help="seed of the first rollout")
     p.add_argument(
