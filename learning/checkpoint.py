@@ -81,6 +81,9 @@ class DataInfo:
     view_poses: Mapping[str, Pose] = field(default_factory=dict)
     #: The tasks of the episodes it was trained on (checkpoints before: unknown, empty).
     tasks: tuple[str, ...] = ()
+    #: A typical start TCP pose in ``pose_frame`` (4x4): where a policy without joint data
+    #: (``start_q`` None) is started, by IK with the live calibration (None: unknown).
+    start_pose: Pose | None = None
 
     def view_pose(self, view: str) -> Pose | None:
         """``view_poses[view]``; for ``ext`` in checkpoints before view poses, T_base_cam."""
@@ -110,6 +113,9 @@ def save_model(run: Path, model: ACT, data: DataInfo, step: int) -> None:
         "views": json.dumps(list(data.views)),
         "view_poses": json.dumps({v: [list(r) for r in T] for v, T in data.view_poses.items()}),
         "tasks": json.dumps(list(data.tasks)),
+        "start_pose": json.dumps(
+            None if data.start_pose is None else [list(r) for r in data.start_pose]
+        ),
         "step": str(step),
     }
     _atomic_save(dict(model.state_dict()), Path(run) / MODEL_FILE, meta)
@@ -121,6 +127,11 @@ def read_config(run: Path) -> ACTConfig:
         return ACTConfig.from_dict(json.loads(meta["config"]))
     except KeyError as exc:
         raise CheckpointError(f"{run}: checkpoint metadata lacks {exc}") from None
+
+
+def _pose_or_none(text: str) -> Pose | None:
+    T = json.loads(text)
+    return None if T is None else pose_tuple(T)
 
 
 def _tasks(meta: Mapping[str, str]) -> tuple[str, ...]:
@@ -173,6 +184,7 @@ def load_policy(run: Path, device: str | torch.device = "cpu") -> PolicyBundle:
             tuple(str(v) for v in json.loads(meta.get("views", json.dumps(list(VIEWS))))),
             {str(v): pose_tuple(T) for v, T in json.loads(meta.get("view_poses", "{}")).items()},
             _tasks(meta),
+            _pose_or_none(meta.get("start_pose", "null")),
         )
     except KeyError as exc:
         raise CheckpointError(f"{run}: checkpoint metadata lacks {exc}") from None

@@ -423,6 +423,23 @@ class ChunkDataset(torch.utils.data.Dataset[dict[str, torch.Tensor]]):
         return tuple(q[int(np.argmin(spread))].tolist())
 
     @property
+    def start_pose(self) -> NDArray[np.float64] | None:
+        """A typical start TCP pose in the dataset's pose frame (4x4): the recording start
+        nearest all others in position (a policy without joint data starts there, by IK at
+        deployment); None without valid start poses."""
+        starts = [
+            features.pose_from_vector(e.steps[0])
+            for e in self.episodes
+            if e.step_valid[features.POS].all() and e.step_valid[features.ROT].all()
+            and e.t_s[0] == 0.0
+        ]  # fmt: skip
+        if not starts:
+            return None
+        p = np.asarray([T[:3, 3] for T in starts])
+        spread = np.linalg.norm(p[:, None] - p[None], axis=-1).sum(1)
+        return np.asarray(starts[int(np.argmin(spread))], np.float64)
+
+    @property
     def T_base_cam(self) -> NDArray[np.float64] | None:
         """The external camera's pose in the robot base frame (4x4) the recordings were made
         with: the episode's closest to all others (deployment checks its own camera against it);

@@ -48,7 +48,7 @@ from hal.types import FloatArray
 from learning.checkpoint import PolicyBundle, load_policy, read_tasks
 from learning.deploy.loop import DeployConfig
 from learning.deploy.runner import deploy_calibration
-from learning.deploy.session import camera_offset, make_loop, view_offsets
+from learning.deploy.session import camera_offset, make_loop, start_configuration, view_offsets
 from learning.deploy.sources import resolve_views
 
 #: The name of the camera fixed near the operator's head viewpoint in an evaluation.
@@ -186,8 +186,9 @@ def run_rollout(
     for d in devices:
         d.connect()
     try:
-        if bundle.data.start_q is not None:
-            robot.move_j(np.asarray(bundle.data.start_q), speed=1.0)
+        q0 = start_configuration(bundle, calib, robot.read_state().q)
+        if q0 is not None:
+            robot.move_j(q0, speed=1.0)
         cam = camera_offset(bundle, calib)
         cam = None if cam is None else (round(cam[0], 4), round(cam[1], 2))
         offsets = tuple((v, round(d, 4), round(a, 2))

@@ -248,6 +248,7 @@ def train(opts: TrainOptions, progress: Progress | None = None) -> TrainResult:
         data.views,
         {v: pose_tuple(T) for v, T in data.view_poses.items()},
         episode_tasks(data.manifest),
+        None if data.start_pose is None else pose_tuple(data.start_pose),
     )
     if c.n_views != len(data.views):  # the dataset's views decide (learning.dataset)
         if opts.resume:

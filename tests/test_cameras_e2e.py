@@ -111,7 +111,7 @@ def test_eval_reads_the_egocentric_view_from_a_head_fixed_camera(
 
     monkeypatch.setattr(MockWorld, "render_fixed", spy_fixed)
     monkeypatch.setattr(MockWorld, "render_egocentric", spy_ego)
-    result = evaluate(run, rollouts=1, seed=3, max_time_s=0.3)
+    result = evaluate(run, "pickplace", rollouts=1, seed=3, max_time_s=0.3)
     assert result.rollouts == 1
     assert any(np.abs(T - HEAD_FIXED_T_WORLD_CAM).max() < 1e-12 for T in poses)
     assert headset == []  # nobody wears a headset at deployment

@@ -281,3 +281,65 @@ def test_deployment_commands_poses_by_default_since_joint_actions_hold_only_for_
     moved[:3, 3] = (0.02, -0.02, 0.0)
     tcp = fk(q)[:3, 3]
     assert np.linalg.norm((moved[:3, :3] @ tcp + moved[:3, 3]) - tcp) > 0.03
+
+
+def test_a_hand_only_policy_never_sees_joints_and_starts_at_its_data_start_pose() -> None:
+    """Hand-only data has no joints: training masks them to 0 in the state, so deployment
+    does too (the arm's measured joints were inputs it never saw), and the arm starts by IK at
+    the data's typical start TCP pose (it has no start configuration)."""
+    import torch
+
+    from core.kinematics import fk
+    from learning.act import preset
+    from learning.deploy.policy import Observation, PolicyRunner
+    from learning.deploy.session import start_configuration
+
+    seen: list[np.ndarray] = []
+
+    class Model:
+        config = preset("cpu").replace(chunk_size=2)
+
+        def __call__(self, images: torch.Tensor, state: torch.Tensor) -> tuple[torch.Tensor]:
+            seen.append(state[0].numpy().copy())
+            return (torch.zeros(1, 2, 16),)
+
+        def to(self, device: object) -> Model:
+            return self
+
+        def eval(self) -> Model:
+            return self
+
+    T_world_cam = look_at((1.0, 0.8, 0.7), (0.1, 0.0, 0.2))
+    view = View(K, (120, 160), T_world_cam)
+    q_data = np.asarray(Q_HOME, np.float64) + np.array([0.2, -0.3, 0.4, -0.2, 0.1, 0.3])
+    T_cam_start = np.linalg.inv(T_world_cam) @ fk(q_data) @ DEFAULT_TCP  # base = world here
+    unit = Normalizer(np.zeros(16), np.ones(16))
+    stats = DatasetStats(unit, unit)
+    robot = SimpleNamespace(q=Q_HOME, T_base_tcp=fk(np.asarray(Q_HOME)) @ DEFAULT_TCP,
+                            gripper=1.0, gripper_command=1.0)  # fmt: skip
+    img = np.zeros((120, 160, 3), np.uint8)
+    obs = Observation(0, img, view, img, view, robot, np.eye(4), DEFAULT_TCP)  # type: ignore[arg-type]
+    calib = DeployCalibration(np.eye(4), T_world_cam)
+    start = tuple(tuple(float(v) for v in r) for r in T_cam_start)
+    for joints in (True, False):
+        info = DataInfo(stats, 10.0, (24, 32), joints, tuple(q_data) if joints else None, None,
+                        "camera", "command", ("ext",), {}, start_pose=start)  # fmt: skip
+        bundle = SimpleNamespace(model=Model(), config=Model.config, data=info)
+        PolicyRunner(bundle).predict(obs)  # type: ignore[arg-type]
+        q_state = seen[-1][features.Q]
+        assert np.allclose(q_state, 0.0) != joints, q_state  # the measured q only with joints
+        q0 = start_configuration(bundle, calib, np.asarray(Q_HOME))  # type: ignore[arg-type]
+        assert q0 is not None
+        got = fk(q0) @ DEFAULT_TCP
+        assert np.allclose(got[:3, 3], (T_world_cam @ T_cam_start)[:3, 3], atol=1e-6)
+        if joints:
+            assert np.allclose(q0, q_data)  # the data's start configuration as it is
+    far = np.array(T_cam_start)
+    far[:3, 3] += np.linalg.inv(T_world_cam)[:3, :3] @ np.array([2.0, 0.0, 0.0])
+    info = DataInfo(stats, 10.0, (24, 32), False, None, None, "camera", "command", ("ext",), {},
+                    start_pose=tuple(tuple(float(v) for v in r) for r in far))  # fmt: skip
+    bundle = SimpleNamespace(model=Model(), config=Model.config, data=info)
+    with pytest.raises(ValueError, match=r"start pose .* has no IK solution"):
+        start_configuration(bundle, calib, np.asarray(Q_HOME))  # type: ignore[arg-type]
+    none = SimpleNamespace(data=DataInfo(stats, 10.0, (24, 32), False))
+    assert start_configuration(none, calib, np.asarray(Q_HOME)) is None  # type: ignore[arg-type]

@@ -144,6 +144,10 @@ class PolicyRunner:
         grip = gripper_state(obs, self.bundle.data.gripper_feature)
         vec = state_vector(obs.robot, frame, grip)
         state = stats.state.normalize(vec)
+        if not self.bundle.data.joint_actions:
+            # trained on hand-only data: its state never held joints (masked to 0 as in
+            # learning.dataset); the arm's measured ones would be inputs it never saw
+            state[features.Q] = 0.0
         images = self.processed_images(obs)
         im = torch.from_numpy(images).permute(0, 3, 1, 2).float().div_(255.0)[None]
         st = torch.from_numpy(state).float()[None]

@@ -315,20 +315,20 @@ class DeploymentRun:
 
     def _drive(self, bundle: PolicyBundle, devices: DeployDevices, views: Mapping[str, str],
                cameras: Mapping[str, Camera]) -> RunSummary:  # fmt: skip
-        import numpy as np
-
         from learning.deploy.loop import DeployConfig
         from learning.deploy.realtime import run_realtime, run_simulated
-        from learning.deploy.session import make_gate, make_loop
+        from learning.deploy.session import make_gate, make_loop, start_configuration
 
         r = self.request
         world = devices.world if devices.simulated else None
         clock: Callable[[], int] = time.monotonic_ns if world is None else (lambda: world.t_ns)
-        if r.home and bundle.data.start_q is not None:
-            devices.robot.move_j(np.asarray(bundle.data.start_q), speed=0.5)
         config = DeployConfig(ensemble_m=r.ensemble_m, synchronous=world is not None)
         extra = {n: c for n, c in cameras.items() if c is not devices.camera}
         calibration = deploy_calibration(r.calibration, devices.world, r.data_dir, extra)
+        if r.home:
+            q0 = start_configuration(bundle, calibration, devices.robot.read_state().q)
+            if q0 is not None:
+                devices.robot.move_j(q0, speed=0.5)
         gate = make_gate(r.safety(config.dt), on_refusal=self._on_refusal)
         loop = self._loop = make_loop(
             bundle, devices.robot, devices.camera, devices.headset, calibration, clock, config,
