@@ -228,7 +228,11 @@ def test_images_arrive_with_the_head_pose_at_exposure_at_about_10_hz(
         f"images {rate:.1f} Hz, {np.mean([len(i.jpeg) for i in images]) / 1024:.0f} KiB JPEG, "
         f"pose {camera['lastPoseDtMs']:.1f} ms from exposure (last); skipped {camera['skipped']}"
     )
-    assert 8.0 <= rate <= 11.0, f"{rate:.1f} Hz of images; camera {camera}"
+    assert rate <= 11.0, f"{rate:.1f} Hz of images; camera {camera}"  # never faster
+    # ~10 Hz on an idle machine; on a busy one the page skips the frames it cannot encode or
+    # pair with a pose in time, and counts them (a page slower with nothing skipped is broken)
+    skipped = camera["skipped"]["busy"] + camera["skipped"]["noPose"]
+    assert rate >= 8.0 or skipped > 0, f"{rate:.1f} Hz of images, none skipped; camera {camera}"
     # Every image sent up to the last one seen was accepted (the hello is seq 1), none rejected;
     # the test sees only the newest at each poll (latest wins), so not all of them.
     assert link.health().images >= images[-1].seq - 1 and link.health().rejected == 0
