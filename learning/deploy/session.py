@@ -16,7 +16,7 @@ from learning.checkpoint import PolicyBundle
 from learning.deploy.loop import ControlLoop, DeployConfig
 from learning.deploy.policy import Observation, PolicyRunner
 from learning.deploy.sources import HEADSET, DeployCalibration, HalSource, resolve_views
-from learning.deploy.targets import joint_targets, pose_targets
+from learning.deploy.targets import joint_targets, nearest_ik, pose_targets
 from sessions.robot_environment import EnvironmentUpdater
 
 FloatArray = NDArray[np.float64]
@@ -51,23 +51,21 @@ def start_configuration(bundle: PolicyBundle, calibration: DeployCalibration,
     trained without joints (hand-only data), the IK solution nearest ``q_now`` of its typical
     start TCP pose, taken to the base frame with the live calibration; None when the checkpoint
     knows neither. ValueError when that pose is out of the arm's reach."""
-    from core.ik import ik_solutions
     from learning import features
 
     if bundle.data.start_q is not None:
         return np.asarray(bundle.data.start_q, np.float64)
-    if bundle.data.start_pose is None:
+    T_base_cam = calibration.T_base_camera(PRIMARY_CAMERA)
+    if bundle.data.start_pose is None or T_base_cam is None:
         return None
-    T_base_cam = np.linalg.inv(calibration.T_world_base) @ calibration.T_world_cam
     T_base_f = features.T_base_frame(bundle.data.pose_frame, T_base_cam)
     T_base_tcp = T_base_f @ np.asarray(bundle.data.start_pose, np.float64)
-    q_now = np.asarray(q_now, np.float64)
-    sols = ik_solutions(T_base_tcp, calibration.T_tool0_tcp, q_now)
-    if not len(sols):
+    q = nearest_ik(T_base_tcp, calibration.T_tool0_tcp, np.asarray(q_now, np.float64))
+    if q is None:
         x, y, z = T_base_tcp[:3, 3]
         raise ValueError(f"the policy's start pose ({x:.3f}, {y:.3f}, {z:.3f}) m in the base "
                          "frame has no IK solution (a wrong calibration?)")  # fmt: skip
-    return np.asarray(sols[int(np.argmin(np.abs(sols - q_now).max(axis=1)))], np.float64)
+    return q
 
 
 def _offset(trained: FloatArray, live: FloatArray) -> tuple[float, float]:

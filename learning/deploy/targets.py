@@ -17,6 +17,16 @@ from learning.deploy.policy import Observation, T_base_frame
 FloatArray = NDArray[np.float64]
 
 
+def nearest_ik(T_base_tcp: FloatArray, T_tool0_tcp: FloatArray,
+               q_ref: FloatArray) -> FloatArray | None:  # fmt: skip
+    """The IK solution [rad] for the TCP pose ``T_base_tcp`` (4x4, base frame) nearest ``q_ref``
+    (largest joint difference), or None when the pose is out of reach."""
+    sols = ik_solutions(T_base_tcp, T_tool0_tcp, q_ref)
+    if not len(sols):
+        return None
+    return np.asarray(sols[int(np.argmin(np.abs(sols - q_ref).max(axis=1)))], np.float64)
+
+
 def joint_targets(chunk: FloatArray, obs: Observation | None = None) -> FloatArray:
     """(h, 16) actions -> (h, 7) [q (6) rad, gripper opening] from the joint actions."""
     return np.hstack([chunk[:, features.Q], chunk[:, features.GRIPPER : features.GRIPPER + 1]])
@@ -31,8 +41,8 @@ def pose_targets(chunk: FloatArray, obs: Observation, pose_frame: str = "base") 
     out = np.full((len(chunk), 7), np.nan)
     for k, row in enumerate(chunk):
         T_base_tcp = T_base_f @ features.pose_from_vector(row)
-        sols = ik_solutions(T_base_tcp, obs.T_tool0_tcp, q_prev)
-        if not len(sols):
+        q = nearest_ik(T_base_tcp, obs.T_tool0_tcp, q_prev)
+        if q is None:
             x, y, z = T_base_tcp[:3, 3]
             raise ValueError(
                 f"the policy's TCP pose {k + 1} of {len(chunk)} in its chunk has no IK solution: "
@@ -40,7 +50,7 @@ def pose_targets(chunk: FloatArray, obs: Observation, pose_frame: str = "base") 
                 "(a wrong calibration, or a policy far from its data; --actions joint commands "
                 "its joints instead)"
             )
-        q_prev = sols[int(np.argmin(np.abs(sols - q_prev).max(axis=1)))]
+        q_prev = q
         out[k, :6] = q_prev
         out[k, 6] = row[features.GRIPPER]
     return out
