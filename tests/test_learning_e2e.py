@@ -109,6 +109,9 @@ def test_bad_dataset_and_checkpoint_give_clear_errors(dataset, tmp_path, capsys)
     assert rc == 2 and "e1.npz" in capsys.readouterr().err
     rc = main(["eval", "--checkpoint", str(tmp_path / "nothing"), "--rollouts", "1"])
     assert rc == 2 and "no checkpoint" in capsys.readouterr().err
+    fresh = tmp_path / "fresh"  # a data folder eval only reads: a typo creates nothing
+    rc = main(["eval", "--checkpoint", "run1", "--data-dir", str(fresh), "--rollouts", "1"])
+    assert rc == 2 and "no checkpoint" in capsys.readouterr().err and not fresh.exists()
 
 
 def test_a_checkpoint_knows_its_task_and_eval_defaults_to_it(tmp_path, capsys) -> None:

@@ -23,7 +23,7 @@ def run(args: argparse.Namespace) -> int:
     from learning.eval import evaluate
 
     torch.set_num_threads(args.threads)
-    root = data_dir(args.data_dir)
+    root = data_dir(args.data_dir, create=False)  # eval only reads
     run_dir = resolve(args.checkpoint, runs_dir(root))
     trained = read_tasks(run_dir)
     if args.task is not None and trained and args.task not in trained:
