@@ -26,6 +26,19 @@ external camera:
   the grip. Both are dropped at the measured q, so the object and the fingers' contact with it are
   no obstacles. Anything wider than the open fingers still meets the finger capsules (modelled
   fully open) outside that region, so the cloud is queried with no grasp zone.
+- **What moves with the closed gripper is the held object.** That capsule is sized for the
+  block; a bowl pinched at its rim hangs up to 13 cm beside the grip, and its rim in the cloud
+  stopped every carry of a stack policy (issue 18). While the gripper is closed on something,
+  :class:`HeldObject` keeps the points near the grip (within ``HELD_REACH_M`` of the TCP) of
+  the last ``HELD_HISTORY`` frames in the tool frame; a point is the held object's once a later
+  frame shows it moved with the gripper: the camera sees through where it was
+  (``HELD_FREE_M`` behind it) and sees a surface where the gripper has carried it (within
+  ``HELD_MATCH_M``), in ``HELD_CONFIRM`` frames. A static obstacle shows neither, however the
+  gripper moves past it: the table beside a lifted bowl stays where it was. Points within a
+  voxel of ``HELD_VOXEL_M`` of the held object's points are dropped, and not learned; the
+  object is forgotten when the gripper opens. What is not yet seen to move (the object still
+  resting, or a side first seen) stays an obstacle. The gate does not check the held object
+  itself against the environment.
 - **The robot is removed where it was when the frame was taken.** A depth frame is older than
   the joint reading it comes with (a 10 Hz camera's frame by up to 100 ms, in which a wrist
   moving at 1 rad/s goes several cm): removed at the newer q, the robot's own image stayed in
@@ -51,7 +64,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from core.camera import Capsule, View, capsule_depth, dilate, pixel_rays, robot_mask
+from core.camera import Capsule, View, capsule_depth, dilate, pixel_rays, project, robot_mask
 from core.environment import Environment, capsules_in_base
 from core.geometry import point_segment_distance
 from core.kinematics import joint_frames
@@ -81,6 +94,18 @@ GRASP_ZONE_TOP_M = 0.01
 #: the finger roots to this far below the TCP along the approach axis [m] (plus its radius).
 HELD_MARGIN_M = 0.015
 HELD_LENGTH_M = 0.04
+#: The held object learned from motion (:class:`HeldObject`): points within HELD_REACH_M of the
+#: TCP [m] are candidates (the largest mock bowl pinched at its rim reaches 13 cm); a candidate
+#: is the object's once HELD_CONFIRM later frames saw through its old place by HELD_FREE_M [m]
+#: (4 sigma of the D435 model's depth noise at 1.1 m) and a surface within HELD_MATCH_M [m] of
+#: its place carried with the gripper; candidates of the last HELD_HISTORY frames are kept;
+#: points within one voxel of HELD_VOXEL_M [m] (tool frame) of the object's are its.
+HELD_REACH_M = 0.15
+HELD_FREE_M = 0.02
+HELD_MATCH_M = 0.015
+HELD_CONFIRM = 2
+HELD_HISTORY = 8
+HELD_VOXEL_M = 0.01
 #: Gripper readings (fraction of the stroke) between these mean closed on an object.
 GRIP_EMPTY, GRIP_OPEN = 0.02, 0.98
 #: What is fixed to the gripper body beyond its modelled capsule (the hand-eye plate of
@@ -167,12 +192,100 @@ def _surface_gap(points: FloatArray, capsules: list[Capsule]) -> FloatArray:
     return gap
 
 
+def _voxel_keys(points: FloatArray) -> NDArray[np.int64]:
+    """One int64 key per point's HELD_VOXEL_M voxel (coordinates within +-10 m)."""
+    i = np.floor(points / HELD_VOXEL_M).astype(np.int64) + (1 << 20)
+    return np.asarray((i[:, 0] << 42) | (i[:, 1] << 21) | i[:, 2])
+
+
+#: The 27 voxel offsets of a voxel and its neighbours, as key offsets.
+_NEIGHBOURS = _voxel_keys(np.stack(np.meshgrid(*[np.arange(-1.0, 2.0)] * 3), -1).reshape(-1, 3)
+                          * HELD_VOXEL_M + 0.5 * HELD_VOXEL_M) - _voxel_keys(
+                              np.full((1, 3), 0.5 * HELD_VOXEL_M))  # fmt: skip
+
+
+@dataclass
+class _Candidates:
+    """Points of one frame near the grip [m, tool0], where the tool was then (T_base_tool0),
+    and how many later frames saw each move with the gripper."""
+
+    local: FloatArray
+    T_base_tool0: FloatArray
+    seen: NDArray[np.int64]
+
+
+@dataclass
+class HeldObject:
+    """What the closed gripper holds, learned from its motion (module docstring): the voxels
+    (HELD_VOXEL_M, tool0 frame) of the points seen to move with the gripper, and the candidate
+    points of the last frames."""
+
+    voxels: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    candidates: deque[_Candidates] = field(default_factory=lambda: deque(maxlen=HELD_HISTORY))
+
+    def contains(self, points: FloatArray, T_base_tool0: FloatArray) -> NDArray[np.bool_]:
+        """Which of ``points`` (M, 3) [m, base] lie within a voxel of the held object's."""
+        if not len(self.voxels) or not len(points):
+            return np.zeros(len(points), dtype=bool)
+        local = (points - T_base_tool0[:3, 3]) @ T_base_tool0[:3, :3]
+        return np.isin(_voxel_keys(local), self.voxels)
+
+    def observe(self, depth_m: FloatArray, view: View, T_base_cam: FloatArray,
+                T_base_tool0: FloatArray, v: NDArray[np.intp],
+                u: NDArray[np.intp]) -> None:  # fmt: skip
+        """Learn from one frame: depth_m (H, W) [m, 0 = no return] seen through ``view``, the
+        camera and the tool where they were then [base], (v, u) the frame's pixels near the grip
+        that are not the robot's (the next candidates)."""
+        T_cam_base: FloatArray = np.asarray(np.linalg.inv(T_base_cam), np.float64)
+        h, w = view.hw
+        moved: list[FloatArray] = []
+        for c in self.candidates:
+            todo = c.seen < HELD_CONFIRM
+            if not todo.any():
+                continue
+            was: FloatArray = c.local[todo] @ c.T_base_tool0[:3, :3].T + c.T_base_tool0[:3, 3]
+            now: FloatArray = c.local[todo] @ T_base_tool0[:3, :3].T + T_base_tool0[:3, 3]
+            z_was, d_was = _depth_at(depth_m, view.K, T_cam_base, was, h, w)
+            z_now, d_now = _depth_at(depth_m, view.K, T_cam_base, now, h, w)
+            ok = (d_was > z_was + HELD_FREE_M) & (np.abs(d_now - z_now) < HELD_MATCH_M)
+            idx = np.flatnonzero(todo)[ok]
+            c.seen[idx] += 1
+            moved.append(c.local[idx[c.seen[idx] >= HELD_CONFIRM]])
+        if moved:
+            keys = _voxel_keys(np.concatenate(moved))
+            grown = (keys[:, None] + _NEIGHBOURS[None, :]).ravel()
+            self.voxels = np.union1d(self.voxels, grown)
+        if len(v):
+            p = _points(depth_m, view, v, u, T_base_cam)
+            p = p[~self.contains(p, T_base_tool0)]
+            local = (p - T_base_tool0[:3, 3]) @ T_base_tool0[:3, :3]
+            self.candidates.append(_Candidates(local, T_base_tool0.copy(),
+                                               np.zeros(len(local), np.int64)))  # fmt: skip
+
+
+def _depth_at(depth_m: FloatArray, K: FloatArray, T_cam_base: FloatArray, points: FloatArray,
+              h: int, w: int) -> tuple[FloatArray, FloatArray]:  # fmt: skip
+    """Each point's depth along the camera's axis [m] and the frame's depth at its pixel [m]
+    (nan: behind the camera, outside the image or no return)."""
+    cam = points @ T_cam_base[:3, :3].T + T_cam_base[:3, 3]
+    uv, front = project(K, cam)
+    u = np.floor(uv[:, 0]).astype(np.intp)
+    v = np.floor(uv[:, 1]).astype(np.intp)
+    inside = front & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    d = np.full(len(points), np.nan)
+    d[inside] = depth_m[v[inside], u[inside]]
+    d[d <= 0.0] = np.nan
+    return cam[:, 2], d
+
+
 @dataclass
 class SceneMemory:
     """Per-pixel memory of the fixed camera's static scene (see the module docstring): depth
-    [m] per pixel, 0 where nothing was learned; forgotten when the camera's view changes."""
+    [m] per pixel, 0 where nothing was learned; forgotten when the camera's view changes. And
+    the held object learned from this camera's frames (None: the gripper holds nothing)."""
 
     depth: FloatArray | None = None
+    held: HeldObject | None = None
     _key: bytes = b""
 
     def fuse(self, depth_m: FloatArray, view: View, T_base_cam: FloatArray,
@@ -205,6 +318,13 @@ class SceneMemory:
         near = dilate(inside, math.ceil(f * LEARN_MARGIN_M / z_near)) if inside.any() else inside
         a, b, r = gripper.bounds
         near |= robot_mask(view, [(R @ a + t, R @ b + t, r)])
+        T_tool = gripper.T_base_tool0
+        tcp = T_tool[:3, 3] + GRIPPER.tcp_depth * T_tool[:3, 2]
+        if gripper.held is None:
+            self.held = None
+        else:
+            self.held = self.held or HeldObject()
+            near |= robot_mask(view, [(R @ tcp + t, R @ tcp + t, HELD_REACH_M)])
         valid = depth_m > 0.0
         far = valid & ~near
         memory[far] = depth_m[far]
@@ -214,6 +334,11 @@ class SceneMemory:
         robot = np.where(inside[v, u], gap < SELF_MARGIN_M, band[v, u] & (gap < SELF_BAND_M))
         drop = robot | gripper.contains(p)
         learn = ~drop & (gap >= LEARN_MARGIN_M)
+        if self.held is not None:  # what is near the grip may be held: learn it, never remember
+            reach = ~drop & (np.linalg.norm(p - tcp, axis=1) < HELD_REACH_M)
+            self.held.observe(depth_m, view, T_base_cam, T_tool, v[reach], u[reach])
+            drop |= self.held.contains(p, T_tool)
+            learn &= ~reach
         memory[v[learn], u[learn]] = depth_m[v[learn], u[learn]]
         out = depth_m.copy()
         out[v[drop], u[drop]] = 0.0
@@ -222,6 +347,8 @@ class SceneMemory:
         v, u = np.nonzero((hidden | ~valid) & (memory > 0.0))
         p = _points(memory, view, v, u, T_base_cam)
         use = (_surface_gap(p, capsules) >= 0.0) & ~gripper.contains(p)
+        if self.held is not None:
+            use &= ~self.held.contains(p, T_tool)
         out[v[use], u[use]] = memory[v[use], u[use]]
         return out
 

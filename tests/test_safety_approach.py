@@ -22,8 +22,12 @@ from core.ik import ik_solutions
 from core.robot import DEFAULT_TCP, GRIPPER, LINK_CAPSULES
 from core.safety import SafetyConfig, SafetyDecision, SafetyGate, SafetyReason
 from hal.mock.camera import MockCamera
+from hal.mock.geometry import rot_x
+from hal.mock.objects import grasp_offsets
+from hal.mock.operator_plan import R_NATURAL
 from hal.mock.robot import MockRobot
 from hal.mock.scene import Clutter
+from hal.mock.tasks import TASK_OBJECTS
 from hal.mock.world import MockWorld
 from hal.mock.world_config import WorldConfig
 from hal.types import RgbdFrame
@@ -97,8 +101,9 @@ def pose(p: np.ndarray, yaw: float = 0.0) -> np.ndarray:
     return T
 
 
-def make_rig(box: tuple[float, float, float] | None = None, seed: int = 5) -> Rig:
-    world = MockWorld(WorldConfig(task="pickplace", seed=seed, mode="robot"))
+def make_rig(box: tuple[float, float, float] | None = None, seed: int = 5,
+             task: str = "pickplace") -> Rig:  # fmt: skip
+    world = MockWorld(WorldConfig(task=task, seed=seed, mode="robot"))
     if box is not None:  # a box on the table, replacing the random clutter
         T = np.eye(4)
         T[:2, 3] = box[:2]
@@ -267,3 +272,92 @@ def test_the_gripper_holds_an_object_only_when_closed_on_one() -> None:
 
     assert at(0.53, 0.0) and at(0.53, None)
     assert not at(1.0, 0.0) and not at(0.0, 0.0) and not at(0.53, 1.0)
+
+
+def rim_grasp(rig: Rig, bowl: str, tilt_deg: float = 10.0) -> np.ndarray:
+    """T_base_tcp of the scripted operator's pinch on ``bowl``'s rim: the rim grasp whose closing
+    axis is nearest the natural one, tilted about it (the hand's sideways tilt for a low rim)."""
+    T_obj = rig.world.object_pose(bowl)
+    G = max(grasp_offsets(TASK_OBJECTS["stack"][bowl][0]),
+            key=lambda G: float((T_obj[:3, :3] @ G[:3, 0]) @ R_NATURAL[:, 0]))  # fmt: skip
+    T = T_obj @ G
+    T[:3, :3] = T[:3, :3] @ rot_x(np.deg2rad(tilt_deg))
+    return np.asarray(np.linalg.inv(rig.world.T_world_base) @ T)
+
+
+def moves(T0: np.ndarray, p1: np.ndarray, speed: float) -> list[np.ndarray]:
+    """TCP poses from T0 to position p1 [m, base] at ``speed`` [m/s], orientation kept."""
+    n = max(1, int(np.ceil(np.linalg.norm(p1 - T0[:3, 3]) / (speed * DT))))
+    out = []
+    for s in (np.arange(n) + 1.0) / n:
+        T = T0.copy()
+        T[:3, 3] = T0[:3, 3] + (p1 - T0[:3, 3]) * s
+        out.append(T)
+    return out
+
+
+def lift_bowl(rig: Rig, bowl: str) -> tuple[list[np.ndarray], int, np.ndarray]:
+    """Poses from 10 cm above ``bowl``'s rim grasp down to it, a hold while the gripper closes,
+    and a 12 cm lift; the tick to close at and the lifted TCP pose."""
+    G = rim_grasp(rig, bowl)
+    above = G.copy()
+    above[2, 3] += 0.10
+    rig.place(above)
+    path = moves(above, G[:3, 3], 0.05) + [G] * 30
+    close_at = len(path) - 30
+    lifted = G.copy()
+    lifted[2, 3] += 0.12
+    return path + moves(G, lifted[:3, 3], 0.05), close_at, lifted
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_carrying_a_bowl_by_its_rim_is_not_refused(seed: int) -> None:
+    """The bowl hangs up to 13 cm beside the grip: the fixed held-object capsule (sized for the
+    block) left its rim in the cloud and the carry was refused, a finger 0.6-2.3 mm "into" it
+    (every stop of the stack policy, issue 18). The bowl is learned as held once seen to move."""
+    rig = make_rig(seed=seed, task="stack")
+    path, close_at, lifted = lift_bowl(rig, "bowl_left")
+    T = rig.world.T_world_base
+    mid = (np.linalg.inv(T) @ rig.world.object_pose("bowl_middle"))[:3, 3]
+    src = (np.linalg.inv(T) @ rig.world.object_pose("bowl_left"))[:3, 3]
+    over = mid + (lifted[:3, 3] - src) - np.array([0.0, 0.0, 0.02])
+    T_over = lifted.copy()
+    T_over[:3, 3] = over
+    path += moves(lifted, over, 0.10) + moves(T_over, over - np.array([0.0, 0.0, 0.05]), 0.03)
+    out = follow(rig, path, {close_at: 0.0})
+    assert out.refusal is None, f"refused at tick {out.ticks}/{len(path)}: {out.refusal}"
+    assert rig.robot.read_state().gripper_object == "bowl_left"  # held all the way
+    memory = rig.updater.memory
+    assert memory.held is not None and len(memory.held.voxels), "nothing learned as held"
+
+
+@pytest.mark.parametrize("speed", [0.01, 0.03])
+def test_a_box_beside_a_held_bowl_stays_an_obstacle(speed: float) -> None:
+    """What is near the grip but does not move with it is no part of the held object: with the
+    bowl lifted, a box put down under the outer finger (the bowl hangs on the other side) stops
+    the finger's slow descent before it is 1 cm in, as a box does for an empty gripper."""
+    rig = make_rig(seed=1, task="stack")
+    path, close_at, lifted = lift_bowl(rig, "bowl_left")
+    out = follow(rig, path, {close_at: 0.0})
+    assert out.refusal is None, out.refusal
+    held = rig.updater.memory.held
+    assert held is not None and len(held.voxels)
+    # the box: outside the closing axis' outer side, from 1.5 cm to 9.5 cm off the grip
+    T_world_tcp = rig.world.T_world_base @ lifted
+    x = T_world_tcp[:3, 0] * np.array([1.0, 1.0, 0.0])
+    x /= np.linalg.norm(x)
+    top = 0.05
+    B = np.eye(4)
+    B[:3, 0], B[:3, 1] = x, np.array([-x[1], x[0], 0.0])
+    B[:2, 3] = T_world_tcp[:2, 3] + 0.055 * x[:2]
+    rig.world.clutter = [Clutter(B, (0.08, 0.08, top), (150, 60, 60))]
+    top_base = rig.to_base((float(B[0, 3]), float(B[1, 3]), top))[2]
+    start = lifted[:3, 3] - np.array([0.0, 0.0, lifted[2, 3] - top_base - TIP_BELOW_TCP - 0.03])
+    T_start = lifted.copy()
+    T_start[:3, 3] = start
+    out = follow(rig, moves(lifted, start, 0.05) + moves(T_start, start - [0.0, 0.0, 0.05], speed))
+    pen = float(top_base - tool_bottom(out.q))
+    assert out.refusal is not None, f"{speed * 100:.0f} cm/s: {pen * 1000:.0f} mm into the box"
+    assert out.refusal.reason is SafetyReason.ENVIRONMENT_COLLISION, out.refusal
+    assert pen < 0.01, f"{speed * 100:.0f} cm/s: refused only {pen * 1000:.1f} mm deep"
+    assert rig.robot.read_state().gripper_object == "bowl_left"
