@@ -37,6 +37,14 @@ _RADIUS = np.array([c.radius for c in LINK_CAPSULES])
 #: The finger capsules and the side (tool0 x sign) each sits on.
 _FINGER = np.array([i for i, c in enumerate(LINK_CAPSULES) if c.name.startswith("finger_")])
 _FINGER_SIDE = np.sign([LINK_CAPSULES[i].p0[0] for i in _FINGER])
+
+
+def _finger_x(opening_m: float) -> float:
+    """tool0 x [m] of a finger capsule's axis (sign: its side) with the pads ``opening_m``
+    apart."""
+    if not (math.isfinite(opening_m) and 0.0 <= opening_m <= GRIPPER.stroke + 1e-9):
+        raise ValueError(f"opening_m must be in [0, {GRIPPER.stroke}] [m], got {opening_m}")
+    return 0.5 * opening_m + GRIPPER.finger_radius
 #: Grasp-zone centre in tool0: between the finger pads.
 _GRASP_CENTRE_TOOL0 = np.array([0.0, 0.0, GRIPPER.tcp_depth, 1.0])
 
@@ -58,9 +66,7 @@ def capsules_in_base(
     Fc = F[_FRAME]
     p0_local, p1_local = _P0_LOCAL, _P1_LOCAL
     if opening_m is not None:
-        if not (math.isfinite(opening_m) and 0.0 <= opening_m <= GRIPPER.stroke + 1e-9):
-            raise ValueError(f"opening_m must be in [0, {GRIPPER.stroke}] [m], got {opening_m}")
-        x = 0.5 * opening_m + GRIPPER.finger_radius
+        x = _finger_x(opening_m)
         p0_local, p1_local = _P0_LOCAL.copy(), _P1_LOCAL.copy()
         p0_local[_FINGER, 0] = p1_local[_FINGER, 0] = _FINGER_SIDE * x
     p0 = np.einsum("nij,nj->ni", Fc, p0_local)[:, :3]
@@ -184,6 +190,9 @@ class Environment:
             owner.append(np.full(n, slot))
         self._sample_local = np.vstack(local)
         owner_arr = np.concatenate(owner)
+        fingers = np.isin(np.array(self.links)[owner_arr], _FINGER)
+        self._finger_rows = np.flatnonzero(fingers)
+        self._finger_sign = np.sign(self._sample_local[self._finger_rows, 0])
         self._sample_frame = _FRAME[np.array(self.links)][owner_arr]
         self._starts = np.flatnonzero(np.r_[True, owner_arr[1:] != owner_arr[:-1]])
         self._radius = _RADIUS[np.array(self.links)]
@@ -260,19 +269,25 @@ class Environment:
         return self.query(q, margin, frames)[1]
 
     def query(
-        self, q: object, margin: float | None = 0.0, frames: FloatArray | None = None
-    ) -> tuple[dict[str, float], bool]:
+        self, q: object, margin: float | None = 0.0, frames: FloatArray | None = None,
+        opening_m: float | None = None,
+    ) -> tuple[dict[str, float], bool]:  # fmt: skip
         """(clearances, in collision) in one pass; see :meth:`clearances`.
 
         margin [m]: a link collides when its exact clearance is below it. The sampled clearance
         c_s bounds the exact one from [c_s - step/2, c_s] (step = 2 voxels), so only links with
         c_s in [margin, margin + step/2) need the exact distance. margin None skips the
-        decision.
+        decision. opening_m: distance between the finger pads [m] to check the fingers at
+        (None: fully open, as the collision model has them).
         """
         F = joint_frames(q) if frames is None else frames
         if self.tree is None:
             return dict.fromkeys(self.link_names, self.max_clearance), False
-        samples = np.einsum("sij,sj->si", F[self._sample_frame], self._sample_local)[:, :3]
+        local = self._sample_local
+        if opening_m is not None:
+            local = local.copy()
+            local[self._finger_rows, 0] = self._finger_sign * _finger_x(opening_m)
+        samples = np.einsum("sij,sj->si", F[self._sample_frame], local)[:, :3]
         centre = self.grasp_centre(F)
         dmin = np.minimum.reduceat(self._nearest_outside_zone(samples, centre), self._starts)
         clear = dmin - self._radius
@@ -281,7 +296,8 @@ class Environment:
             colliding = bool(np.any(clear < margin))
             if not colliding:
                 for slot in np.flatnonzero(clear < margin + 0.5 * self.sample_step):
-                    exact = self._exact(F, int(slot), samples, float(dmin[slot]), centre)
+                    exact = self._exact(F, int(slot), samples, float(dmin[slot]), centre,
+                                        opening_m)  # fmt: skip
                     clear[slot] = exact
                     colliding = colliding or exact < margin
         capped = np.minimum(clear, self.max_clearance).tolist()
@@ -321,7 +337,7 @@ class Environment:
         return np.asarray(d, dtype=np.float64)
 
     def _exact(self, F: FloatArray, slot: int, samples: FloatArray, dmin: float,
-               centre: FloatArray) -> float:
+               centre: FloatArray, opening_m: float | None = None) -> float:
         """Exact clearance of one capsule over the points that can be its nearest."""
         assert self.tree is not None
         i = self.links[slot]
@@ -333,6 +349,8 @@ class Environment:
         cand = cand[~self._in_zone(cand, centre)] if cand.size else cand
         if cand.size == 0:
             return float(dmin - self._radius[slot])
-        p0 = (F[_FRAME[i]] @ _P0_LOCAL[i])[:3]
-        p1 = (F[_FRAME[i]] @ _P1_LOCAL[i])[:3]
+        a, b = _P0_LOCAL[i].copy(), _P1_LOCAL[i].copy()
+        if opening_m is not None and i in _FINGER:
+            a[0] = b[0] = np.sign(a[0]) * _finger_x(opening_m)
+        p0, p1 = (F[_FRAME[i]] @ a)[:3], (F[_FRAME[i]] @ b)[:3]
         return float(point_segment_distance(self.points[cand], p0, p1).min() - self._radius[slot])

@@ -59,7 +59,8 @@ class GripperSpec:
     stroke: finger opening from closed to fully open; body_length: flange to finger roots;
     finger_length: finger root to fingertip; tcp_depth: flange to the grasp centre between the
     finger pads; grasp_zone_radius: sphere around the TCP where depth points belong to the
-    grasped object and are ignored by environment collision.
+    grasped object and are ignored by environment collision; full_stroke_s: the fastest the
+    fingers go from closed to fully open [s] (a 2F-85 at its top 150 mm/s: 0.57 s).
     """
 
     stroke: float = 0.085
@@ -69,6 +70,7 @@ class GripperSpec:
     finger_radius: float = 0.011
     tcp_depth: float = 0.150
     grasp_zone_radius: float = 0.05
+    full_stroke_s: float = 0.5
 
 
 GRIPPER = GripperSpec()

@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from core.environment import capsules_in_base
-from core.robot import JOINT_NAMES, LINK_CAPSULES, Q_MAX, Q_MIN, QD_MAX
+from core.robot import GRIPPER, JOINT_NAMES, LINK_CAPSULES, Q_MAX, Q_MIN, QD_MAX
 
 FloatArray = NDArray[np.float64]
 
@@ -46,9 +46,12 @@ class CollisionCheck(Protocol):
 
 class ClearanceCheck(Protocol):
     """An obstacle model that gives per-link clearances [m] at q [rad] and whether one is below
-    ``margin`` [m] (``core.environment.Environment.query``)."""
+    ``margin`` [m], the fingers ``opening_m`` [m] apart (None: fully open)
+    (``core.environment.Environment.query``)."""
 
-    def query(self, q: object, margin: float | None = 0.0) -> tuple[dict[str, float], bool]: ...
+    def query(
+        self, q: object, margin: float | None = 0.0, *, opening_m: float | None = None
+    ) -> tuple[dict[str, float], bool]: ...
 
 
 Vec3 = tuple[float, float, float]
@@ -127,6 +130,31 @@ class SafetyDecision:
     detail: str = ""
     t_ns: int = 0
     clearance: Mapping[str, float] = field(default_factory=dict)
+
+
+#: A gripper commanded closed that reads at most this (fraction of the stroke) is closed on
+#: nothing; between it and fully open it is closed on an object.
+GRIP_EMPTY = 0.02
+
+
+def finger_envelope(opening: float, commanded_open: bool, age_s: float, dt_s: float) -> float:
+    """The finger opening [m] the gate checks a command at, for ``SafetyGate.check``: the
+    measured ``opening`` (fraction of the stroke) plus what the fingers could open at the
+    gripper's top speed in the reading's age (``age_s`` [s]) and one control period (``dt_s``
+    [s]) while they are commanded closed and closed on nothing; fully open otherwise.
+
+    The collision model has the fingers fully open, which a closed gripper is not: a gripper
+    closed on nothing passing a bowl's rim with its fingers 2 cm clear was refused because
+    fully open fingers would have met it (false stops of stack policies, issue 18). An open
+    command is checked with the fingers fully open before it is sent, so they never open into
+    what the gate has seen. Closed on an object they stay modelled fully open: the environment
+    near a held object is not remembered (``sessions.robot_environment``), so what the live
+    frame cuts as the fingers' own within a few cm of them is missing, and the open fingers'
+    reach is what keeps a box beside the grip an obstacle."""
+    if commanded_open or opening > GRIP_EMPTY:
+        return GRIPPER.stroke
+    grow = GRIPPER.stroke * (max(age_s, 0.0) + dt_s) / GRIPPER.full_stroke_s
+    return float(min(GRIPPER.stroke, max(float(opening), 0.0) * GRIPPER.stroke + grow))
 
 
 def _worst(excess: FloatArray) -> str:
@@ -209,8 +237,11 @@ class SafetyGate:
             self.on_refusal(d)
         return d
 
-    def check(self, q_cmd: object, q_now: object, t_ns: int = 0) -> SafetyDecision:
-        """Decide on command q_cmd [rad] given the measured q_now [rad]."""
+    def check(self, q_cmd: object, q_now: object, t_ns: int = 0,
+              opening_m: float | None = None) -> SafetyDecision:  # fmt: skip
+        """Decide on command q_cmd [rad] given the measured q_now [rad]. opening_m: the widest
+        the fingers can be until the next check [m] (:func:`finger_envelope`), which the
+        environment check places them at (None: fully open)."""
         c = self.config
         q = np.asarray(q_cmd, np.float64).reshape(-1)
         qn = np.asarray(q_now, np.float64).reshape(-1)
@@ -255,7 +286,7 @@ class SafetyGate:
             return self.refuse(q, SafetyReason.SELF_COLLISION, "commanded q self-collides", t_ns)
         clearance: Mapping[str, float] = {}
         if self.environment is not None:
-            clearance, hit = self.environment.query(q, 0.0)
+            clearance, hit = self.environment.query(q, 0.0, opening_m=opening_m)
             if hit:
                 link = min(clearance, key=clearance.__getitem__)
                 return self.refuse(

@@ -25,7 +25,8 @@ external camera:
   capsule from the finger roots to ``HELD_LENGTH_M`` below the TCP, ``HELD_MARGIN_M`` wider than
   the grip. Both are dropped at the measured q, so the object and the fingers' contact with it are
   no obstacles. Anything wider than the open fingers still meets the finger capsules (modelled
-  fully open) outside that region, so the cloud is queried with no grasp zone.
+  fully open, save for a gripper closed on nothing: ``core.safety.finger_envelope``) outside
+  that region, so the cloud is queried with no grasp zone.
 - **What moves with the closed gripper is the held object.** That capsule is sized for the
   block; a bowl pinched at its rim hangs up to 13 cm beside the grip, and its rim in the cloud
   stopped every carry of a stack policy (issue 18). While the gripper is closed on something,
@@ -69,7 +70,7 @@ from core.environment import Environment, capsules_in_base
 from core.geometry import point_segment_distance
 from core.kinematics import joint_frames
 from core.robot import GRIPPER, LINK_CAPSULES
-from core.safety import SafetyGate
+from core.safety import GRIP_EMPTY, SafetyGate
 from hal.types import RobotState
 
 FloatArray = NDArray[np.float64]
@@ -107,7 +108,7 @@ HELD_CONFIRM = 2
 HELD_HISTORY = 8
 HELD_VOXEL_M = 0.01
 #: Gripper readings (fraction of the stroke) between these mean closed on an object.
-GRIP_EMPTY, GRIP_OPEN = 0.02, 0.98
+GRIP_OPEN = 0.98
 #: What is fixed to the gripper body beyond its modelled capsule (the hand-eye plate of
 #: docs/calibration.md, whose corners sit 23 mm outside it on the mock; cables): the body's
 #: capsule is this much wider [m] where its pixels are told from the scene. The gate still checks

@@ -5,10 +5,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from core.environment import capsules_in_base
+from core.environment import Environment, capsules_in_base
 from core.ik import ik_solutions
+from core.kinematics import joint_frames
 from core.robot import DEFAULT_TCP, GRIPPER, LINK_CAPSULES, Q_HOME, QD_MAX
-from core.safety import SafetyConfig, SafetyGate, SafetyReason, hard_limit_violation
+from core.safety import (
+    SafetyConfig,
+    SafetyGate,
+    SafetyReason,
+    finger_envelope,
+    hard_limit_violation,
+)
 
 DT = 0.04
 #: TCP pointing straight down in the base frame.
@@ -98,3 +105,31 @@ def test_finger_capsules_follow_the_opening_they_are_given() -> None:
     assert np.allclose(capsules_in_base(Q_HOME, opening_m=GRIPPER.stroke)[0], full[0])
     with pytest.raises(ValueError, match="opening_m"):
         capsules_in_base(Q_HOME, opening_m=0.2)
+
+
+def test_the_environment_is_checked_with_the_fingers_where_they_can_be() -> None:
+    """A point 5.5 cm out along the closing axis at the finger pads: inside a fully open finger,
+    clear of closed ones; the gate checks the opening it is given."""
+    T = joint_frames(Q_HOME)[6]
+    point = (T @ np.array([0.055, 0.0, GRIPPER.tcp_depth, 1.0]))[:3]
+    env = Environment(point[None, :], grasp_zone_radius=0.0)
+    assert env.query(Q_HOME, 0.0)[1]
+    assert env.query(Q_HOME, 0.0, opening_m=GRIPPER.stroke)[1]
+    clear, hit = env.query(Q_HOME, 0.0, opening_m=0.0)
+    assert not hit and clear["finger_left"] > 0.005 and clear["finger_right"] > 0.005
+    gate = SafetyGate(SafetyConfig(), environment=env)
+    assert gate.check(Q_HOME, Q_HOME).reason is SafetyReason.ENVIRONMENT_COLLISION
+    gate.reset()
+    assert gate.check(Q_HOME, Q_HOME, opening_m=0.0).ok
+    with pytest.raises(ValueError, match="opening_m"):
+        env.query(Q_HOME, 0.0, opening_m=0.2)
+
+
+def test_the_finger_envelope_is_narrow_only_for_fingers_closed_on_nothing() -> None:
+    assert finger_envelope(0.0, True, 0.0, 0.04) == GRIPPER.stroke
+    grow = GRIPPER.stroke * 0.04 / GRIPPER.full_stroke_s
+    assert finger_envelope(0.0, False, 0.0, 0.04) == pytest.approx(grow)
+    assert finger_envelope(0.01, False, 0.1, 0.04) == pytest.approx(
+        0.01 * GRIPPER.stroke + GRIPPER.stroke * 0.14 / GRIPPER.full_stroke_s)
+    assert finger_envelope(0.0, False, 0.5, 0.04) == GRIPPER.stroke  # capped
+    assert finger_envelope(0.3, False, 0.0, 0.04) == GRIPPER.stroke  # closed on an object

@@ -67,7 +67,8 @@ def test_safety_gate_refuses_each_violation() -> None:
         def in_collision(self, q: object) -> bool:
             return True
 
-        def query(self, q: object, margin: float | None = 0.0) -> tuple[dict[str, float], bool]:
+        def query(self, q: object, margin: float | None = 0.0, *,
+                  opening_m: float | None = None) -> tuple[dict[str, float], bool]:  # fmt: skip
             return {"forearm": 0.03, "finger_left": -0.004}, True
 
     dt = 0.04

@@ -20,7 +20,7 @@ from core.environment import capsules_in_base
 from core.geometry import point_segment_distance
 from core.ik import ik_solutions
 from core.robot import DEFAULT_TCP, GRIPPER, LINK_CAPSULES
-from core.safety import SafetyConfig, SafetyDecision, SafetyGate, SafetyReason
+from core.safety import SafetyConfig, SafetyDecision, SafetyGate, SafetyReason, finger_envelope
 from hal.mock.camera import MockCamera
 from hal.mock.geometry import rot_x
 from hal.mock.objects import grasp_offsets
@@ -127,20 +127,25 @@ class Outcome:
 def follow(rig: Rig, path: list[np.ndarray], grip_at: dict[int, float] | None = None) -> Outcome:
     """Drive the arm along TCP poses (one per 25 Hz tick), each through IK (nearest the previous
     command) and the gate; a gripper command in ``grip_at`` (tick -> opening) is sent at its tick.
-    Stops at the first refusal or protective stop, as the control loop does."""
+    The gate checks the fingers at the envelope of the gripper command that goes with the tick's
+    q. Stops at the first refusal or protective stop, as the control loop does."""
     q = rig.robot.read_state().q
+    grip = 1.0 if rig.robot.read_state().gripper > 0.5 else 0.0
     for k, T in enumerate(path):
         obs = rig.observe()
         if obs.robot.protective_stop:
             return Outcome(None, q, k)
         rig.updater(obs)
         q = ik_near(T, q)
-        d = rig.gate.check(q, obs.robot.q, obs.t_ns)
+        grip = grip_at[k] if grip_at and k in grip_at else grip
+        age_s = (rig.world.t_ns - obs.robot.t_ns) / 1e9
+        fingers = finger_envelope(obs.robot.gripper, grip >= 0.5, age_s, DT)
+        d = rig.gate.check(q, obs.robot.q, obs.t_ns, fingers)
         if not d.ok:
             return Outcome(d, q, k)
         rig.robot.servo_j(q)
         if grip_at and k in grip_at:
-            rig.robot.set_gripper(grip_at[k])
+            rig.robot.set_gripper(grip)
         rig.world.step(DT)
         rig.tick += 1
     return Outcome(None, q, len(path))
@@ -361,3 +366,51 @@ def test_a_box_beside_a_held_bowl_stays_an_obstacle(speed: float) -> None:
     assert out.refusal.reason is SafetyReason.ENVIRONMENT_COLLISION, out.refusal
     assert pen < 0.01, f"{speed * 100:.0f} cm/s: refused only {pen * 1000:.1f} mm deep"
     assert rig.robot.read_state().gripper_object == "bowl_left"
+
+
+def beside_a_box(gap_m: float) -> tuple[Rig, list[np.ndarray]]:
+    """A box 7 cm high; the arm 8 cm above it with the closing axis pointing at its side, the
+    TCP's axis ``gap_m`` [m] from that side, gripper closed on nothing (20 ticks to close); then a
+    2 cm/s descent until the fingertips are 3 cm below the box's top (the body stays above it)."""
+    rig = make_rig((-0.12, 0.0, 0.07))
+    side = rig.to_base((-0.12, -0.08 - gap_m, 0.07))
+    toward = rig.to_base((-0.12, 0.0, 0.07)) - rig.to_base((-0.12, -0.08, 0.07))
+    yaw = float(np.arctan2(toward[1], toward[0]))
+    above = side + np.array([0.0, 0.0, 0.08])
+    bottom = side - np.array([0.0, 0.0, 0.03 - TIP_BELOW_TCP])
+    rig.place(pose(above, yaw))
+    return rig, [pose(above, yaw)] * 20 + line(above, bottom, 0.02, yaw) + [pose(bottom, yaw)] * 5
+
+
+def test_a_closed_gripper_beside_a_box_is_not_refused_for_its_open_fingers() -> None:
+    """The closed fingers 1.3 cm clear of the box's side; fully open ones would be 3 cm into it.
+    The gate used to check the fingers fully open whatever the gripper did, and refused: the
+    false stops of stack policies with the gripper closed beside a bowl (issue 18)."""
+    rig, path = beside_a_box(0.035)
+    out = follow(rig, path, {0: 0.0})
+    assert out.refusal is None, f"refused at tick {out.ticks}/{len(path)}: {out.refusal}"
+    assert rig.robot.read_state().gripper < 0.05  # closed all the way down
+
+
+def test_opening_the_gripper_into_a_box_is_refused_before_the_fingers_move() -> None:
+    """There, an open command is checked with the fingers fully open before it is sent."""
+    rig, path = beside_a_box(0.035)
+    out = follow(rig, [*path, path[-1]], {0: 0.0, len(path): 1.0})
+    assert out.refusal is not None and out.ticks == len(path), out
+    assert out.refusal.reason is SafetyReason.ENVIRONMENT_COLLISION, out.refusal
+    assert "finger" in out.refusal.detail
+    rig.world.step(0.5)
+    assert rig.robot.read_state().gripper < 0.05  # the open command was never sent
+
+
+def test_a_closed_gripper_descending_onto_the_box_is_still_refused() -> None:
+    """The closed fingers over the box's edge (TCP 1 cm inside it) meet its top."""
+    rig, path = beside_a_box(-0.01)
+    out = follow(rig, path, {0: 0.0})
+    assert out.refusal is not None, "the closed fingers went into the box"
+    assert out.refusal.reason is SafetyReason.ENVIRONMENT_COLLISION, out.refusal
+    top = rig.to_base((-0.12, 0.0, 0.07))[2]
+    p0, p1, r = capsules_in_base(out.q, opening_m=0.0)
+    fingers = [i for i, c in enumerate(LINK_CAPSULES) if c.name.startswith("finger_")]
+    tips = float(np.min(np.minimum(p0[fingers, 2], p1[fingers, 2]) - r[fingers]))
+    assert top - tips < 0.01, f"refused only {(top - tips) * 1000:.1f} mm deep"

@@ -19,8 +19,9 @@ from hal.types import FloatArray, RobotMode, SafetyMode
 
 #: Servo tracking time constant [s]: how quickly servo_j closes the gap to its target.
 SERVO_TAU_S = 0.025
-#: Gripper finger speed: full stroke in this many seconds (2F-85 class).
-GRIPPER_STROKE_S = 0.5
+#: Gripper finger speed: full stroke in this many seconds (2F-85 class), the fastest the gate's
+#: finger envelope allows for (core.safety.finger_envelope).
+GRIPPER_STROKE_S = GRIPPER.full_stroke_s
 #: Penetration [m] of a capsule into the table top that counts as a collision.
 TABLE_CONTACT_M = 0.002
 #: Capsules that sit on the table by design (the base housing) are not checked.

@@ -27,7 +27,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from core.safety import SafetyDecision, SafetyGate, SafetyReason
+from core.safety import SafetyDecision, SafetyGate, SafetyReason, finger_envelope
 from hal.base import RobotArm
 from hal.errors import DeviceError
 from learning.deploy.ensemble import TemporalEnsembler
@@ -205,10 +205,10 @@ class ControlLoop:
         if self.lowpass.y is None:
             self.lowpass.reset(obs.robot.q)
         q = self._rate_limit(self.lowpass(a[:6]), obs.robot.q)
-        decision = self.gate.check(q, obs.robot.q, self.clock())
+        grip = 1.0 if a[6] >= c.gripper_threshold else 0.0
+        decision = self.gate.check(q, obs.robot.q, self.clock(), self._fingers(obs, grip))
         if not decision.ok:
             return self._refused(k, decision)
-        grip = 1.0 if a[6] >= c.gripper_threshold else 0.0
         if self._grip_cmd is not None and grip != self._grip_cmd and c.gripper_wait_s > 0:
             # hold here (the arm where it was last sent), close/open, and wait for the fingers
             self._grip_cmd, self._grip_reading = grip, None
@@ -223,6 +223,12 @@ class ControlLoop:
         self._grip_cmd = grip
         self.robot.set_gripper(grip)
         return TickResult(k, np.asarray(sent), grip)
+
+    def _fingers(self, obs: Observation, grip: float) -> float:
+        """The finger opening [m] the gate checks this tick's command at, with ``grip`` (1 open,
+        0 closed) the gripper command that goes with it (``core.safety.finger_envelope``)."""
+        age_s = (self.clock() - obs.robot.t_ns) / 1e9
+        return finger_envelope(obs.robot.gripper, grip >= 0.5, age_s, self.config.dt)
 
     def _hold_for_gripper(self, obs: Observation) -> TickResult | None:
         """While the gripper settles: hold the arm at the last sent q and return the tick's
@@ -239,7 +245,7 @@ class ControlLoop:
             self._grip_wait_until = None
             return None
         q = obs.robot.q if self._last_sent is None else self._last_sent
-        decision = self.gate.check(q, obs.robot.q, self.clock())
+        decision = self.gate.check(q, obs.robot.q, self.clock(), self._fingers(obs, self._grip_cmd))
         if not decision.ok:
             return self._refused(self.tick_index, decision)
         sent = self.robot.servo_j(q)
