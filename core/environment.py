@@ -45,6 +45,8 @@ def _finger_x(opening_m: float) -> float:
     if not (math.isfinite(opening_m) and 0.0 <= opening_m <= GRIPPER.stroke + 1e-9):
         raise ValueError(f"opening_m must be in [0, {GRIPPER.stroke}] [m], got {opening_m}")
     return 0.5 * opening_m + GRIPPER.finger_radius
+
+
 #: Grasp-zone centre in tool0: between the finger pads.
 _GRASP_CENTRE_TOOL0 = np.array([0.0, 0.0, GRIPPER.tcp_depth, 1.0])
 
